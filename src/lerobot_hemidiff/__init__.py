@@ -1,0 +1,1 @@
+"""HemiDiff: compositional multimodal diffusion policy for bimanual manipulation (LeRobot plugin)."""
