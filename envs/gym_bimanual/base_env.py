@@ -1,0 +1,319 @@
+"""Base Gymnasium environment shared by the four bimanual tasks.
+
+A task subclasses :class:`BimanualEnv` and implements four hooks: ``_add_objects(spec)`` (edit the scene
+before compilation), ``_reset_objects(rng)`` (randomise object poses in ``self.data``), ``_evaluate()`` (a
+:class:`TaskStatus`) and ``privileged_state()`` (object poses for scripted experts).
+
+Control: an action is a 14-D vector of absolute joint-position targets (``robot`` module layout). Values outside
+the joint limits (gripper outside [0, 1]) are clipped to them; a non-finite entry raises ``ValueError`` naming the
+bad indices. Each new target is ramped linearly from the previous one over the ``n_substeps`` physics steps of
+the control period (a zero-order hold makes the arms lag and miss precise targets).
+
+Episodes end (``terminated``) on success held for the task's ``hold_steps`` control steps, or on failure (an
+object fell off the table); ``truncated`` comes from the ``TimeLimit`` wrapper (``max_episode_steps`` at
+registration). ``info`` has ``is_success``, ``stage`` (stages reached so far this episode, out of
+``num_stages``) and ``relative_pose_error`` where the task defines one. Reward: the staged reward is
+``stage / num_stages`` plus a shaping term in [0, 1 / num_stages) toward the next stage; 1.0 on success.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from gym_bimanual import robot
+
+try:  # the sensors package is optional: state-only environments work without it
+    from gym_bimanual.sensors import SensorConfig, SensorSuite
+except ImportError as _sensor_import_error:  # pragma: no cover - depends on the checkout
+    SensorConfig = SensorSuite = None
+    _SENSOR_IMPORT_ERROR = _sensor_import_error
+else:
+    _SENSOR_IMPORT_ERROR = None
+
+DEFAULT_CAMERAS = ("top", "left_wrist", "right_wrist")
+DEFAULT_MODALITIES = ("rgb", "pointcloud", "tactile", "semantic")
+WORKSPACE_BOX = ((-0.45, -0.35, -0.01), (0.45, 0.35, 0.6))
+"""World-frame box (min xyz, max xyz) in metres that point clouds are cropped to."""
+FALL_HEIGHT = -0.1
+"""An object whose centre drops below this height (m) has fallen off the table: the episode fails."""
+SETTLE_STEPS = 100
+"""Physics steps run at reset so objects settle on the table before the first observation."""
+
+
+@dataclass
+class TaskStatus:
+    """What a task reports after each control step."""
+
+    stage: int
+    """Stages completed (0 .. num_stages) judged on the current state."""
+    success: bool
+    """Whether the strict goal condition holds now."""
+    progress: float = 0.0
+    """Shaping toward the next stage, in [0, 1]."""
+    failed: bool = False
+    """Whether the episode is lost (e.g. an object fell off the table)."""
+    extra: dict[str, Any] = field(default_factory=dict)
+    """Additional ``info`` entries (e.g. ``relative_pose_error``)."""
+
+
+def resolve_difficulty(presets: dict[str, Any], difficulty: str | dict) -> Any:
+    """A preset name (``easy``/``medium``/``hard``) or a dict of field overrides on top of ``easy``."""
+    if isinstance(difficulty, str):
+        if difficulty not in presets:
+            raise ValueError(f"unknown difficulty {difficulty!r}; expected one of {sorted(presets)} or a dict")
+        return presets[difficulty]
+    if isinstance(difficulty, dict):
+        base = presets["easy"]
+        known = {f.name for f in dataclasses.fields(base)}
+        unknown = sorted(set(difficulty) - known)
+        if unknown:
+            raise ValueError(f"unknown difficulty fields {unknown}; {type(base).__name__} has {sorted(known)}")
+        return dataclasses.replace(base, **difficulty)
+    raise TypeError(f"difficulty must be a preset name or a dict, got {type(difficulty).__name__}")
+
+
+class BimanualEnv(gym.Env):
+    """Two ViperX 300 s arms at a table; subclasses add the task (objects, reset, success)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    task_description: str = ""
+    num_stages: int = 1
+    difficulty_presets: dict[str, Any] = {}
+
+    def __init__(
+        self,
+        cameras: tuple[str, ...] = DEFAULT_CAMERAS,
+        image_size: tuple[int, int] = (96, 128),
+        modalities: tuple[str, ...] = DEFAULT_MODALITIES,
+        num_points: int = 512,
+        control_hz: float = 10.0,
+        difficulty: str | dict = "easy",
+        perturbations: dict | None = None,
+        render_mode: str | None = "rgb_array",
+    ):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        if control_hz <= 0:
+            raise ValueError(f"control_hz must be positive, got {control_hz}")
+        self.render_mode = render_mode
+        self.difficulty = resolve_difficulty(self.difficulty_presets, difficulty)
+        self.control_hz = float(control_hz)
+        self.modalities = tuple(modalities)
+        self.cameras = tuple(cameras)
+        self._perturbation_config = perturbations
+
+        spec = robot.build_scene()
+        self._add_objects(spec)
+        self._sensor_config = None
+        if self.modalities:
+            if SensorSuite is None:
+                raise ImportError(
+                    f"modalities {self.modalities} need the gym_bimanual.sensors package, which failed to import "
+                    f"({_SENSOR_IMPORT_ERROR}); pass modalities=() for a state-only environment"
+                )
+            self._sensor_config = SensorConfig(
+                cameras=self.cameras,
+                image_size=tuple(image_size),
+                modalities=self.modalities,
+                num_points=num_points,
+                workspace_box=WORKSPACE_BOX,
+            )
+            SensorSuite.attach(spec, self._sensor_config)
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        self._scratch = mujoco.MjData(self.model)
+        self.sensors = SensorSuite(self.model, self._sensor_config) if self._sensor_config else None
+        self._renderer = None
+
+        self.n_substeps = max(1, round(1.0 / (self.control_hz * self.model.opt.timestep)))
+        self._arm_qpos = {a: [self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS[a]] for a in robot.ARMS}
+        self._arm_ctrl = {a: [self.model.actuator(j).id for j in robot.ARM_JOINTS[a]] for a in robot.ARMS}
+        self._finger_qpos = {a: [self.model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS[a]] for a in robot.ARMS}
+        self._finger_ctrl = {a: [self.model.actuator(j).id for j in robot.FINGER_JOINTS[a]] for a in robot.ARMS}
+        self._tcp_sites = {a: self.model.site(robot.TCP_SITES[a]).id for a in robot.ARMS}
+
+        low, high = np.zeros(robot.ACTION_DIM), np.ones(robot.ACTION_DIM)
+        for arm in robot.ARMS:
+            ranges = np.array([self.model.joint(j).range for j in robot.ARM_JOINTS[arm]])
+            low[robot.ARM_INDICES[arm]], high[robot.ARM_INDICES[arm]] = ranges[:, 0], ranges[:, 1]
+        self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        spaces = {"agent_pos": gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)}
+        if self.sensors is not None:
+            spaces.update(self.sensors.observation_space())
+        self.observation_space = gym.spaces.Dict(spaces)
+
+        self._target = robot.HOME_QPOS.copy()
+        self._perturbations = None
+        self._step_count = 0
+        self._stage = 0
+        self._success_streak = 0
+
+    # ----------------------------------------------------------------------------------------- task hooks
+    def _add_objects(self, spec: mujoco.MjSpec) -> None:
+        raise NotImplementedError
+
+    def _reset_objects(self, rng: np.random.Generator) -> None:
+        raise NotImplementedError
+
+    def _evaluate(self) -> TaskStatus:
+        raise NotImplementedError
+
+    def privileged_state(self) -> dict[str, np.ndarray]:
+        """Object poses (world frame) for scripted experts only; policies must not read it."""
+        raise NotImplementedError
+
+    # ----------------------------------------------------------------------------------------- robot state
+    def joint_positions(self) -> np.ndarray:
+        """Current 14-D robot state in the action layout (float64)."""
+        q = np.empty(robot.ACTION_DIM)
+        for arm, gi in zip(robot.ARMS, robot.GRIPPER_INDICES):
+            q[robot.ARM_INDICES[arm]] = self.data.qpos[self._arm_qpos[arm]]
+            q[gi] = robot.finger_to_gripper(self.data.qpos[self._finger_qpos[arm]].mean())
+        return q
+
+    def _set_joint_positions(self, data: mujoco.MjData, q: np.ndarray) -> None:
+        for arm, gi in zip(robot.ARMS, robot.GRIPPER_INDICES):
+            data.qpos[self._arm_qpos[arm]] = q[robot.ARM_INDICES[arm]]
+            data.qpos[self._finger_qpos[arm]] = robot.gripper_to_finger(q[gi])
+
+    def _set_ctrl(self, q: np.ndarray) -> None:
+        for arm, gi in zip(robot.ARMS, robot.GRIPPER_INDICES):
+            self.data.ctrl[self._arm_ctrl[arm]] = q[robot.ARM_INDICES[arm]]
+            self.data.ctrl[self._finger_ctrl[arm]] = robot.gripper_to_finger(q[gi])
+
+    def ee_poses(self, joint_positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World-frame 4x4 TCP poses ``(T_left, T_right)`` for a 14-D joint vector (computed by MuJoCo on a
+        scratch ``MjData``; the simulation is not touched)."""
+        q = np.asarray(joint_positions, dtype=float)
+        if q.shape != (robot.ACTION_DIM,):
+            raise ValueError(f"joint_positions must have shape ({robot.ACTION_DIM},), got {q.shape}")
+        self._set_joint_positions(self._scratch, q)
+        mujoco.mj_kinematics(self.model, self._scratch)
+        poses = []
+        for arm in robot.ARMS:
+            T = np.eye(4)
+            T[:3, :3] = self._scratch.site_xmat[self._tcp_sites[arm]].reshape(3, 3)
+            T[:3, 3] = self._scratch.site_xpos[self._tcp_sites[arm]]
+            poses.append(T)
+        return poses[0], poses[1]
+
+    def tcp_pose(self, arm: str) -> np.ndarray:
+        """Current world-frame 4x4 pose of an arm's TCP site in the simulation."""
+        T = np.eye(4)
+        T[:3, :3] = self.data.site_xmat[self._tcp_sites[arm]].reshape(3, 3)
+        T[:3, 3] = self.data.site_xpos[self._tcp_sites[arm]]
+        return T
+
+    @staticmethod
+    def robot_mjcf() -> str:
+        """Kinematics-only MJCF of the two arms (see :func:`gym_bimanual.robot.robot_mjcf`)."""
+        return robot.robot_mjcf()
+
+    # ----------------------------------------------------------------------------------------- helpers for tasks
+    def body_pose(self, name: str) -> np.ndarray:
+        """``[x, y, z, qw, qx, qy, qz]`` of a body in the world frame."""
+        body = self.data.body(name)
+        return np.concatenate([body.xpos, body.xquat])
+
+    def _geoms_touch(self, geoms_a: set[int], geoms_b: set[int]) -> bool:
+        for c in self.data.contact[: self.data.ncon]:
+            if (c.geom1 in geoms_a and c.geom2 in geoms_b) or (c.geom2 in geoms_a and c.geom1 in geoms_b):
+                return True
+        return False
+
+    def _body_geoms(self, *bodies: str) -> set[int]:
+        ids = {self.model.body(b).id for b in bodies}
+        return {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in ids}
+
+    # ----------------------------------------------------------------------------------------- gym API
+    def _validate_action(self, action) -> np.ndarray:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (robot.ACTION_DIM,):
+            raise ValueError(f"action must have shape ({robot.ACTION_DIM},), got {a.shape}")
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise ValueError(f"action has non-finite values (NaN or inf) at indices {bad.tolist()}")
+        return np.clip(a, self.action_space.low, self.action_space.high)
+
+    def _observe(self) -> dict[str, Any]:
+        obs: dict[str, Any] = {
+            "agent_pos": np.clip(
+                self.joint_positions(), self.observation_space["agent_pos"].low, self.observation_space["agent_pos"].high
+            ).astype(np.float32)
+        }
+        if self.sensors is not None:
+            obs.update(self.sensors.observe(self.model, self.data))
+        if self._perturbations is not None:
+            obs = self._perturbations.on_observation(obs)
+        return obs
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        mujoco.mj_resetData(self.model, self.data)
+        self._target = robot.HOME_QPOS.copy()
+        self._set_joint_positions(self.data, self._target)
+        self._set_ctrl(self._target)
+        self._reset_objects(self.np_random)
+        self._perturbations = None
+        if self._perturbation_config:
+            from gym_bimanual.perturbations import Perturbations
+
+            self._perturbations = Perturbations(self._perturbation_config, self.np_random)
+            self._perturbations.on_reset(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
+        for _ in range(SETTLE_STEPS):
+            mujoco.mj_step(self.model, self.data)
+        self._step_count = 0
+        self._stage = 0
+        self._success_streak = 0
+        status = self._evaluate()
+        return self._observe(), self._info(status)
+
+    def step(self, action):
+        target = self._validate_action(action)
+        previous = self._target
+        for k in range(1, self.n_substeps + 1):
+            self._set_ctrl(previous + (target - previous) * (k / self.n_substeps))
+            if self._perturbations is not None:
+                self._perturbations.on_step(self.model, self.data, self._step_count)
+            mujoco.mj_step(self.model, self.data)
+        self._target = target
+        self._step_count += 1
+        status = self._evaluate()
+        self._stage = max(self._stage, status.stage)
+        self._success_streak = self._success_streak + 1 if status.success else 0
+        success = self._success_streak >= self.difficulty.hold_steps
+        if success:
+            reward = 1.0
+        else:
+            reward = (status.stage + float(np.clip(status.progress, 0.0, 0.999))) / (self.num_stages + 1)
+        terminated = success or status.failed
+        return self._observe(), float(reward), bool(terminated), False, self._info(status, success)
+
+    def _info(self, status: TaskStatus, success: bool = False) -> dict[str, Any]:
+        return {"is_success": bool(success), "stage": int(self._stage), "failed": bool(status.failed), **status.extra}
+
+    def render(self):
+        if self.render_mode is None:
+            return None
+        if self.sensors is not None:
+            return self.sensors.render(self.data, "top")
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, 240, 320)
+        self._renderer.update_scene(self.data, camera="top")
+        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self.sensors is not None:
+            self.sensors.close()
+            self.sensors = None
