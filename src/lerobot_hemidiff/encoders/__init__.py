@@ -1,0 +1,8 @@
+"""Modality encoders of the HemiDiff experts: one observation step of one modality -> a flat feature vector."""
+
+from lerobot_hemidiff.encoders.pointcloud import PointCloudEncoder
+from lerobot_hemidiff.encoders.rgb import RgbEncoder
+from lerobot_hemidiff.encoders.state import StateEncoder
+from lerobot_hemidiff.encoders.tactile import TactileEncoder
+
+__all__ = ["PointCloudEncoder", "RgbEncoder", "StateEncoder", "TactileEncoder"]
