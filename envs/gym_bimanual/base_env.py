@@ -12,8 +12,9 @@ the control period (a zero-order hold makes the arms lag and miss precise target
 Episodes end (``terminated``) on success held for the task's ``hold_steps`` control steps, or on failure (an
 object fell off the table); ``truncated`` comes from the ``TimeLimit`` wrapper (``max_episode_steps`` at
 registration). ``info`` has ``is_success``, ``stage`` (stages reached so far this episode, out of
-``num_stages``) and ``relative_pose_error`` where the task defines one. Reward: the staged reward is
-``stage / num_stages`` plus a shaping term in [0, 1 / num_stages) toward the next stage; 1.0 on success.
+``num_stages``) and ``relative_pose_error`` where the task defines one. Reward (staged):
+``(stage + progress) / (num_stages + 1)`` with the current stage and a shaping ``progress`` in [0, 1) toward the
+next one; 1.0 once success has held for ``hold_steps``.
 """
 
 from __future__ import annotations
@@ -137,6 +138,7 @@ class BimanualEnv(gym.Env):
         self._finger_qpos = {a: [self.model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS[a]] for a in robot.ARMS}
         self._finger_ctrl = {a: [self.model.actuator(j).id for j in robot.FINGER_JOINTS[a]] for a in robot.ARMS}
         self._tcp_sites = {a: self.model.site(robot.TCP_SITES[a]).id for a in robot.ARMS}
+        self._finger_geoms = {f: self._body_geoms(f) for f in robot.FINGER_BODIES}
 
         low, high = np.zeros(robot.ACTION_DIM), np.ones(robot.ACTION_DIM)
         for arm in robot.ARMS:
@@ -230,6 +232,11 @@ class BimanualEnv(gym.Env):
     def _body_geoms(self, *bodies: str) -> set[int]:
         ids = {self.model.body(b).id for b in bodies}
         return {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in ids}
+
+    def _arm_grasps(self, arm: str, object_geoms: set[int]) -> bool:
+        """Whether both fingers of ``arm`` touch ``object_geoms``."""
+        fingers = [b for b in robot.FINGER_BODIES if b.startswith(f"{arm}/")]
+        return all(self._geoms_touch(self._finger_geoms[f], object_geoms) for f in fingers)
 
     # ----------------------------------------------------------------------------------------- gym API
     def _validate_action(self, action) -> np.ndarray:

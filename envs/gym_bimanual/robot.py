@@ -132,6 +132,9 @@ def _arm_spec() -> mujoco.MjSpec:
     for side in ("left", "right"):
         gripper.geom(f"{side}_finger_g1").name = f"{side}_finger_collision"
         gripper.geom(f"{side}_finger_g0").name = f"{side}_finger_visual"
+    for spec in (arm, gripper):  # drop the assets' marker sites (some are 10 m long visual cylinders)
+        for site in list(spec.sites):
+            spec.delete(site)
     mount = arm.body("hand").add_frame()
     mount.attach_body(gripper.body("gripper_base"), "gripper/", "")
     _rename(arm, "gripper/", "")

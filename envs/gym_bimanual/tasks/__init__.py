@@ -1,0 +1,1 @@
+"""The four gym_bimanual tasks, one module each."""
