@@ -1,0 +1,357 @@
+"""Configuration of the HemiDiff policy (`--policy.type=hemidiff`).
+
+HemiDiff (Hemispheric Diffusion) composes several modality experts, each a full conditional 1D U-Net that predicts
+the noise of the WHOLE bimanual action chunk from one modality plus proprioception, with per-arm router weights and
+binary arm masks (Eq. 10-11 of the paper), optionally guided by a coordination energy on the relative end-effector
+pose (Eq. 8-9). Every field below can be set from the command line, e.g. `--policy.router_mode=uniform`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
+from lerobot.utils.constants import ACTION, OBS_STATE
+
+MODALITIES = ("rgb", "pointcloud", "semantic", "tactile", "state", "concat")
+"""Expert modalities: `semantic` is the DINO/semantic point-feature slot, `concat` the Feature Concat baseline."""
+
+SENSOR_MODALITIES = ("rgb", "pointcloud", "semantic", "tactile")
+"""Modalities read from sensors, in the order experts are derived from the dataset's features."""
+
+DEFAULT_MODALITY_KEYS = {
+    "pointcloud": "observation.pointcloud",
+    "semantic": "observation.semantic",
+    "tactile": "observation.tactile",
+}
+"""Default observation key of each non-image modality (`rgb` reads every `observation.images.*`)."""
+
+ROUTER_MODES = ("asymmetric", "global", "uniform", "fixed")
+
+
+@dataclass
+class ExpertSpec:
+    """One modality expert: an encoder for one modality (plus `observation.state`) and its own U-Net."""
+
+    # Unique expert name, used in logs, checkpoints and `disabled_modalities` (e.g. "rgb", "tactile").
+    name: str = "rgb"
+    # Which encoder to build: one of rgb, pointcloud, semantic, tactile, state, concat.
+    modality: str = "rgb"
+    # Observation keys the encoder reads; empty = the modality's default keys found in the dataset's features.
+    input_keys: list[str] = field(default_factory=list)
+    # Size of the encoder's output feature per camera / point cloud / tactile array and observation step.
+    feature_dim: int = 64
+    # (rgb) torchvision ResNet variant used as backbone.
+    vision_backbone: str = "resnet18"
+    # (rgb) Pretrained backbone weights: None (train from scratch, offline-safe), a torchvision weights name
+    # (downloads, so online only) or a local path to a state dict. Requires use_group_norm=False.
+    pretrained_backbone_weights: str | None = None
+    # (rgb) Replace BatchNorm by GroupNorm in the backbone (Diffusion Policy's choice when training from scratch).
+    use_group_norm: bool = True
+    # (rgb) (H, W) crop: random in training, centre at evaluation; None = no crop.
+    crop_shape: tuple[int, int] | None = None
+    # (rgb) Whether the training crop is random (evaluation always uses a centre crop).
+    crop_is_random: bool = True
+    # (rgb) Number of keypoints of the spatial-softmax head.
+    spatial_softmax_num_keypoints: int = 32
+    # (rgb) One backbone shared by all cameras instead of one per camera.
+    share_camera_encoder: bool = False
+    # (pointcloud, semantic) Hidden sizes of the per-point PointNet MLP (DP3 style).
+    point_hidden_dims: tuple[int, ...] = (64, 128, 256)
+    # (tactile) Channels of the small CNN over the finger pads.
+    tactile_channels: tuple[int, ...] = (16, 32)
+
+
+@PreTrainedConfig.register_subclass("hemidiff")
+@dataclass
+class HemiDiffConfig(PreTrainedConfig):
+    """HemiDiff policy configuration. Defaults follow the paper where it is specific, sized for CPU otherwise."""
+
+    # --- Observation / action windows (paper: 2 obs steps, horizon 16, 8 executed actions) ---
+    # Number of past observation steps (including the current one) each expert is conditioned on.
+    n_obs_steps: int = 2
+    # Length of the denoised action chunk.
+    horizon: int = 16
+    # Number of actions of each chunk executed before re-planning.
+    n_action_steps: int = 8
+    # Frames dropped at the end of each episode when sampling training windows (as lerobot's DP).
+    drop_n_last_frames: int = 7
+
+    # Normalisation per feature type (point clouds and tactile travel as STATE: min-max per channel).
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.MEAN_STD,
+            "STATE": NormalizationMode.MIN_MAX,
+            "ENV": NormalizationMode.MIN_MAX,
+            "ACTION": NormalizationMode.MIN_MAX,
+        }
+    )
+    # Smallest (max - min) range used by min-max normalisation, in the feature's units; narrower ranges are widened
+    # symmetrically, so a dimension that is nearly constant in the demos cannot blow up once a rollout leaves them.
+    normalization_min_range: float = 0.1
+    # Smallest standard deviation used by mean-std normalisation.
+    normalization_min_std: float = 1e-3
+
+    # --- Experts ---
+    # Expert specs; empty = one expert per modality found in the dataset's features (restricted by `modalities`).
+    experts: list[ExpertSpec] = field(default_factory=list)
+    # Modalities to derive experts for when `experts` is empty; empty = every sensor modality in the dataset
+    # (a state-only dataset gets one `state` expert).
+    modalities: list[str] = field(default_factory=list)
+    # Feature Concat baseline / "w/o modality experts" ablation: ONE expert whose encoder concatenates all modalities.
+    feature_concat: bool = False
+    # Experts (by name or modality) masked at inference, without retraining: weight 0, the rest renormalised.
+    disabled_modalities: list[str] = field(default_factory=list)
+
+    # --- Arms ---
+    # Action dimensions of the left arm (joints and gripper): they define the mask M_L.
+    left_arm_dims: list[int] = field(default_factory=lambda: list(range(0, 7)))
+    # Action dimensions of the right arm (joints and gripper): they define the mask M_R.
+    right_arm_dims: list[int] = field(default_factory=lambda: list(range(7, 14)))
+
+    # --- Router ---
+    # asymmetric: per-arm softmax (the paper); global: one softmax for both arms (Eq. 3); uniform: equal fixed
+    # weights (the "w/o asymmetric router" ablation); fixed: `router_fixed_weights`.
+    router_mode: str = "asymmetric"
+    # Hidden width of the router MLP.
+    router_hidden_dim: int = 128
+    # Fixed weights for router_mode=fixed: N values (both arms) or 2N values (left arm's N, then right arm's N).
+    router_fixed_weights: list[float] = field(default_factory=list)
+    # Probability of masking each expert per sample while training the router (never all of them), so that
+    # inference-time masking stays in distribution.
+    router_modality_dropout: float = 0.1
+
+    # --- U-Net (shared architecture of every expert; defaults sized for 2-core CPU training) ---
+    # Channels of each U-Net stage (the paper's code uses (128, 256, 512)).
+    down_dims: tuple[int, ...] = (64, 128, 256)
+    # Temporal convolution kernel size.
+    kernel_size: int = 5
+    # GroupNorm groups in the U-Net blocks.
+    n_groups: int = 8
+    # Size of the diffusion-step embedding.
+    diffusion_step_embed_dim: int = 128
+    # FiLM with scale and bias (True) or bias only.
+    use_film_scale_modulation: bool = True
+    # Recompute U-Net activations in the backward pass to save memory (slower).
+    gradient_checkpointing: bool = False
+
+    # --- Noise scheduler ---
+    # DDPM or DDIM (both from diffusers; the same trained model serves either).
+    noise_scheduler_type: str = "DDPM"
+    # Diffusion steps of the forward process.
+    num_train_timesteps: int = 100
+    # Reverse steps at inference; None = num_train_timesteps.
+    num_inference_steps: int | None = None
+    # Beta schedule name as in diffusers.
+    beta_schedule: str = "squaredcos_cap_v2"
+    # First beta of linear schedules.
+    beta_start: float = 0.0001
+    # Last beta of linear schedules.
+    beta_end: float = 0.02
+    # What the U-Nets predict (composition at the noise level requires "epsilon").
+    prediction_type: str = "epsilon"
+    # Clip the denoised sample to [-clip_sample_range, clip_sample_range] (actions are min-max normalised).
+    clip_sample: bool = True
+    # Clipping range of the denoised sample.
+    clip_sample_range: float = 1.0
+    # Mask padded actions (beyond an episode's end) out of every loss.
+    do_mask_loss_for_padding: bool = True
+
+    # --- EMA (Diffusion Policy's schedule) ---
+    # Keep an exponential moving average of the weights, used for sampling and saved in the checkpoint.
+    use_ema: bool = True
+    # EMA warm-up power: decay = 1 - (1 + step) ** -power.
+    ema_power: float = 0.75
+    # Upper bound of the EMA decay.
+    ema_max_decay: float = 0.9999
+
+    # --- Optimiser (paper: AdamW 1e-4, cosine with warm-up) ---
+    # Learning rate.
+    optimizer_lr: float = 1e-4
+    # AdamW betas.
+    optimizer_betas: tuple[float, float] = (0.95, 0.999)
+    # AdamW epsilon.
+    optimizer_eps: float = 1e-8
+    # AdamW weight decay.
+    optimizer_weight_decay: float = 1e-6
+    # Learning-rate schedule (diffusers' get_scheduler name).
+    scheduler_name: str = "cosine"
+    # Warm-up steps of the learning-rate schedule.
+    scheduler_warmup_steps: int = 500
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.router_mode not in ROUTER_MODES:
+            raise ValueError(f"`router_mode` must be one of {ROUTER_MODES}, got {self.router_mode!r}.")
+        if self.noise_scheduler_type not in ("DDPM", "DDIM"):
+            raise ValueError(f"`noise_scheduler_type` must be DDPM or DDIM, got {self.noise_scheduler_type!r}.")
+        if self.prediction_type != "epsilon":
+            raise ValueError(
+                "HemiDiff composes experts at the noise level: `prediction_type` must be 'epsilon', "
+                f"got {self.prediction_type!r}."
+            )
+        for spec in self.experts:
+            if spec.modality not in MODALITIES:
+                raise ValueError(f"Expert {spec.name!r}: unknown modality {spec.modality!r}; known: {MODALITIES}.")
+        for modality in self.modalities:
+            if modality not in MODALITIES:
+                raise ValueError(f"Unknown modality {modality!r} in `modalities`; known: {MODALITIES}.")
+        if self.n_action_steps > self.horizon - self.n_obs_steps + 1:
+            raise ValueError(
+                f"`n_action_steps` ({self.n_action_steps}) must be <= horizon - n_obs_steps + 1 "
+                f"({self.horizon - self.n_obs_steps + 1})."
+            )
+        factor = 2 ** (len(self.down_dims) - 1)
+        if self.horizon % factor != 0:
+            raise ValueError(
+                f"`horizon` ({self.horizon}) must be a multiple of the U-Net's downsampling factor {factor} "
+                f"(len(down_dims) = {len(self.down_dims)})."
+            )
+
+    # ------------------------------------------------------------------ lerobot hooks
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            betas=self.optimizer_betas,
+            eps=self.optimizer_eps,
+            weight_decay=self.optimizer_weight_decay,
+        )
+
+    def get_scheduler_preset(self) -> DiffuserSchedulerConfig:
+        return DiffuserSchedulerConfig(name=self.scheduler_name, num_warmup_steps=self.scheduler_warmup_steps)
+
+    @property
+    def observation_delta_indices(self) -> list:
+        return list(range(1 - self.n_obs_steps, 1))
+
+    @property
+    def action_delta_indices(self) -> list:
+        return list(range(1 - self.n_obs_steps, 1 - self.n_obs_steps + self.horizon))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    # ------------------------------------------------------------------ features
+    @property
+    def action_dim(self) -> int:
+        return self.action_feature.shape[0]
+
+    def modality_keys(self, modality: str) -> list[str]:
+        """Default observation keys of `modality` present in `input_features`."""
+        features = self.input_features or {}
+        if modality == "rgb":
+            return [k for k, ft in features.items() if ft.type is FeatureType.VISUAL]
+        if modality == "state":
+            return []
+        if modality == "concat":
+            return [k for m in SENSOR_MODALITIES for k in self.modality_keys(m)]
+        key = DEFAULT_MODALITY_KEYS[modality]
+        return [key] if key in features else []
+
+    def derive_experts(self) -> list[ExpertSpec]:
+        """The experts used when `experts` is empty: one per modality present (or one concat expert)."""
+        if self.feature_concat:
+            return [ExpertSpec(name="concat", modality="concat", input_keys=self.modality_keys("concat"))]
+        wanted = self.modalities or list(SENSOR_MODALITIES)
+        specs = [
+            ExpertSpec(name=m, modality=m, input_keys=self.modality_keys(m))
+            for m in wanted
+            if m == "state" or self.modality_keys(m)
+        ]
+        return specs or [ExpertSpec(name="state", modality="state")]
+
+    def validate_features(self) -> None:
+        """Check features, experts and arm layout; fill in default experts and keys. Raises ValueError naming the
+        problem (missing observation key, wrong shape, unknown modality, bad arm partition)."""
+        if self.action_feature is None:
+            raise ValueError(f"HemiDiff needs an `{ACTION}` output feature; got {list(self.output_features or {})}.")
+        if len(self.action_feature.shape) != 1:
+            raise ValueError(f"`{ACTION}` must be a vector, got shape {tuple(self.action_feature.shape)}.")
+        if self.robot_state_feature is None:
+            raise ValueError(
+                f"HemiDiff needs `{OBS_STATE}` (every expert is conditioned on proprioception); "
+                f"got input features {list(self.input_features or {})}."
+            )
+        self._validate_arm_dims()
+        if self.feature_concat and self.experts and any(s.modality != "concat" for s in self.experts):
+            raise ValueError("`feature_concat=true` builds one concat expert: leave `experts` empty.")
+        if not self.experts:
+            self.experts = self.derive_experts()
+        names = [s.name for s in self.experts]
+        if len(set(names)) != len(names) or "router" in names:
+            raise ValueError(f"Expert names must be unique and not 'router', got {names}.")
+        for spec in self.experts:
+            self._validate_expert(spec)
+        known = set(names) | {s.modality for s in self.experts}
+        unknown = [m for m in self.disabled_modalities if m not in known]
+        if unknown:
+            raise ValueError(f"`disabled_modalities` names unknown experts {unknown}; experts are {names}.")
+        if self.router_mode == "fixed" and len(self.router_fixed_weights) not in (len(names), 2 * len(names)):
+            raise ValueError(
+                f"router_mode=fixed needs {len(names)} or {2 * len(names)} `router_fixed_weights` "
+                f"for experts {names}, got {len(self.router_fixed_weights)}."
+            )
+
+    def _validate_arm_dims(self) -> None:
+        dim = self.action_dim
+        left, right = list(self.left_arm_dims), list(self.right_arm_dims)
+        if set(left) & set(right):
+            raise ValueError(f"`left_arm_dims` and `right_arm_dims` overlap on {sorted(set(left) & set(right))}.")
+        if sorted(left + right) != list(range(dim)):
+            raise ValueError(
+                f"`left_arm_dims` {left} and `right_arm_dims` {right} must partition the {dim} action dimensions "
+                "(grippers included)."
+            )
+
+    def _validate_expert(self, spec: ExpertSpec) -> None:
+        features = self.input_features or {}
+        if spec.modality not in MODALITIES:
+            raise ValueError(f"Expert {spec.name!r}: unknown modality {spec.modality!r}; known: {MODALITIES}.")
+        if spec.modality == "state":
+            spec.input_keys = []
+            return
+        if not spec.input_keys:
+            spec.input_keys = self.modality_keys(spec.modality)
+        if not spec.input_keys:
+            expected = "observation.images.*" if spec.modality == "rgb" else DEFAULT_MODALITY_KEYS.get(
+                spec.modality, "observation.*"
+            )
+            raise ValueError(
+                f"Expert {spec.name!r} ({spec.modality}) has no input: missing observation key {expected} "
+                f"(input features: {list(features)})."
+            )
+        for key in spec.input_keys:
+            if key not in features:
+                raise ValueError(f"Expert {spec.name!r}: missing observation key {key!r} in input features.")
+            modality = spec.modality if spec.modality != "concat" else modality_of_key(key, features)
+            check_feature_shape(key, features[key], modality)
+        if spec.modality == "rgb":
+            shapes = {tuple(features[k].shape) for k in spec.input_keys}
+            if len(shapes) > 1:
+                raise ValueError(f"Expert {spec.name!r}: all cameras must share one shape, got {sorted(shapes)}.")
+
+
+def modality_of_key(key: str, features: dict[str, PolicyFeature]) -> str:
+    """The sensor modality an observation key belongs to."""
+    if features[key].type is FeatureType.VISUAL:
+        return "rgb"
+    for modality, default_key in DEFAULT_MODALITY_KEYS.items():
+        if key == default_key:
+            return modality
+    raise ValueError(f"Cannot tell the modality of observation key {key!r}; name it in an expert spec.")
+
+
+def check_feature_shape(key: str, feature: PolicyFeature, modality: str) -> None:
+    """Raise a ValueError naming `key` when its shape does not fit `modality`."""
+    shape = tuple(feature.shape)
+    if modality == "rgb" and (len(shape) != 3 or shape[0] != 3):
+        raise ValueError(f"Image {key!r} must have shape (3, H, W), got {shape}.")
+    if modality == "pointcloud" and (len(shape) != 2 or shape[1] < 3):
+        raise ValueError(f"Point cloud {key!r} must have shape (N, 3 + C), got {shape}.")
+    if modality == "semantic" and (len(shape) != 2 or shape[1] < 4):
+        raise ValueError(f"Semantic point features {key!r} must have shape (N, 3 + K) with K >= 1, got {shape}.")
+    if modality == "tactile" and len(shape) != 3:
+        raise ValueError(f"Tactile {key!r} must have shape (H, W, pads) (channels last), got {shape}.")

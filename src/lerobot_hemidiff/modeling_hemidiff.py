@@ -1,0 +1,307 @@
+"""HemiDiff policy: modality experts composed at the noise level by an asymmetric router (LeRobot policy class).
+
+Data path of one action chunk: processor (normalise) -> each expert's encoder, once per chunk -> router weights per
+arm, once per chunk -> for every denoising step: all experts' U-Nets, composition with the arm masks (Eq. 10-11),
+optional guidance (the coordination energy), scheduler step (Eq. 12) -> postprocessor (unnormalise) -> action queue.
+
+Training (one `lerobot-train` run): every expert learns from its own denoising loss on the shared noisy sample; the
+router learns from the loss of the composed noise with the experts' predictions and features detached, so no gradient
+crosses from one expert to another or from the router to an expert.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+from collections import deque
+
+import torch
+from huggingface_hub import ModelCard
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_STATE
+from safetensors.torch import load_file
+from torch import Tensor, nn
+
+from .composition import arm_masks, compose_noise
+from .configuration_hemidiff import HemiDiffConfig
+from .ema import ema_decay, ema_update
+from .experts import ModalityExpert
+from .router import Router
+from .sampling import Guide, make_noise_scheduler, reverse_diffusion
+
+logger = logging.getLogger(__name__)
+
+
+class HemiDiffModel(nn.Module):
+    """The experts, the router and the arm masks (everything the EMA copy averages)."""
+
+    def __init__(self, config: HemiDiffConfig):
+        super().__init__()
+        self.experts = nn.ModuleList(ModalityExpert(spec, config) for spec in config.experts)
+        self.router = Router(
+            config.router_mode,
+            [expert.encoder.output_dim for expert in self.experts],
+            hidden_dim=config.router_hidden_dim,
+            fixed_weights=config.router_fixed_weights,
+        )
+        self.register_buffer("arm_masks", arm_masks(config.left_arm_dims, config.right_arm_dims, config.action_dim))
+
+    def encode(self, batch: dict[str, Tensor]) -> tuple[list[Tensor], Tensor]:
+        """Conditioning vectors of every expert and their availability (B, N) bool."""
+        state = batch[OBS_STATE]
+        conds = [expert.encoder(batch) for expert in self.experts]
+        available = torch.stack(
+            [expert.encoder.availability(batch, state.shape[0], state.device) for expert in self.experts], dim=1
+        )
+        return conds, available
+
+    def expert_noise(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor]) -> Tensor:
+        """Every expert's noise prediction, stacked (N, B, T, A)."""
+        return torch.stack([expert(noisy, timesteps, cond) for expert, cond in zip(self.experts, conds, strict=True)])
+
+    def composed_noise(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor], weights: tuple[Tensor, Tensor]):
+        """eps = sum_i (w_L[i] M_L + w_R[i] M_R) eps_i."""
+        return compose_noise(self.expert_noise(noisy, timesteps, conds), *weights, self.arm_masks)
+
+
+class HemiDiffPolicy(PreTrainedPolicy):
+    """Hemispheric Diffusion (HemiDiff) for bimanual manipulation."""
+
+    config_class = HemiDiffConfig
+    name = "hemidiff"
+
+    def __init__(self, config: HemiDiffConfig, dataset_stats: dict | None = None, dataset_meta=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        self.model = HemiDiffModel(config)
+        self.ema_model = copy.deepcopy(self.model).requires_grad_(False) if config.use_ema else None
+        self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
+        self.noise_scheduler = make_noise_scheduler(config)
+        self.expert_names = [spec.name for spec in config.experts]
+        self._warned_masked: set[str] = set()
+        self.guide_factory = None
+        self.last_info: dict = {}
+        self.reset()
+
+    # ------------------------------------------------------------------ lerobot API
+    def get_optim_params(self) -> list:
+        return [p for p in self.model.parameters() if p.requires_grad]
+
+    def reset(self) -> None:
+        """Clear observation and action queues and the episode step counter (call on env.reset())."""
+        keys = [OBS_STATE, *sorted({k for spec in self.config.experts for k in spec.input_keys})]
+        self._queues = {key: deque(maxlen=self.config.n_obs_steps) for key in keys}
+        self._queues[ACTION] = deque(maxlen=self.config.n_action_steps)
+        self._episode_step = 0
+
+    def update(self) -> None:
+        """Update the EMA weights after an optimiser step (lerobot-train calls this)."""
+        if self.ema_model is None:
+            return
+        decay = ema_decay(int(self.ema_updates), self.config.ema_power, self.config.ema_max_decay)
+        ema_update(self.ema_model, self.model, decay)
+        self.ema_updates += 1
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        """Training loss: sum of every expert's own denoising loss + the router's composed-noise loss."""
+        losses, weights = self.compute_losses(batch)
+        info = {f"loss_{name}": value.item() for name, value in losses.items()}
+        for arm, w in zip(("left", "right"), weights, strict=True):
+            for i, name in enumerate(self.expert_names):
+                info[f"router_w_{arm}_{name}"] = w[:, i].mean().item()
+        return torch.stack(list(losses.values())).sum(), info
+
+    def compute_losses(self, batch: dict[str, Tensor]) -> tuple[dict[str, Tensor], tuple[Tensor, Tensor]]:
+        """Each expert's denoising loss (keyed by expert name) and the router's loss (key `router`) on one shared
+        noisy sample, plus the router weights. An expert's loss only counts samples that carry its modality; the
+        router sees the experts' features and predictions detached."""
+        self._check_state(batch)
+        actions = batch[ACTION]
+        batch_size = actions.shape[0]
+        noise = torch.randn_like(actions)
+        timesteps = torch.randint(
+            0, self.noise_scheduler.config.num_train_timesteps, (batch_size,), device=actions.device
+        )
+        noisy = self.noise_scheduler.add_noise(actions, noise, timesteps)
+        conds, available = self.model.encode(batch)
+        expert_eps = self.model.expert_noise(noisy, timesteps, conds)
+
+        valid = torch.ones(actions.shape[:2], dtype=actions.dtype, device=actions.device)
+        if self.config.do_mask_loss_for_padding and f"{ACTION}_is_pad" in batch:
+            valid = (~batch[f"{ACTION}_is_pad"]).to(actions.dtype)
+
+        losses = {
+            name: _masked_mse(expert_eps[i], noise, valid * available[:, i, None])
+            for i, name in enumerate(self.expert_names)
+        }
+        weights = self.model.router([c.detach() for c in conds], self._router_training_mask(available))
+        composed = compose_noise(expert_eps.detach(), *weights, self.model.arm_masks)
+        losses["router"] = _masked_mse(composed, noise, valid)
+        return losses, weights
+
+    @torch.no_grad()
+    def predict_action_chunk(
+        self, batch: dict[str, Tensor], noise: Tensor | None = None, generator: torch.Generator | None = None
+    ) -> Tensor:
+        """Denoise one chunk: (B, n_action_steps, action_dim) normalised actions.
+
+        `batch` holds observations (B, n_obs_steps, ...). Deterministic given `noise` (DDPM's per-step noise then
+        comes from a generator seeded with 0 unless one is given). A modality missing from the batch or non-finite
+        is masked (weight 0, others renormalised).
+        """
+        self._check_state(batch)
+        model = self.ema_model if self.ema_model is not None else self.model
+        state = batch[OBS_STATE]
+        batch_size, device = state.shape[0], state.device
+
+        conds, available = model.encode(batch)
+        enabled = self._enabled_experts(device)
+        self._warn_masked(available & enabled)
+        weights = model.router(conds, available, enabled)
+
+        shape = (batch_size, self.config.horizon, self.config.action_dim)
+        if noise is None:
+            noise = torch.randn(shape, device=device, generator=generator)
+        elif tuple(noise.shape) != shape:
+            raise ValueError(f"`noise` must have shape {shape}, got {tuple(noise.shape)}.")
+        elif generator is None:
+            generator = torch.Generator(device=device).manual_seed(0)
+
+        def predict_noise(sample: Tensor, t: Tensor) -> Tensor:
+            return model.composed_noise(sample, t.expand(batch_size).to(device), conds, weights)
+
+        guide = self._make_guide(batch) if self.guide_factory is not None else None
+        actions = reverse_diffusion(
+            self.noise_scheduler,
+            predict_noise,
+            noise,
+            self.config.num_inference_steps or self.config.num_train_timesteps,
+            generator=generator,
+            guide=guide,
+        )
+        self.last_info = {
+            "router_weights_left": weights[0].detach().cpu(),
+            "router_weights_right": weights[1].detach().cpu(),
+            "expert_names": list(self.expert_names),
+        }
+        start = self.config.n_obs_steps - 1
+        return actions[:, start : start + self.config.n_action_steps]
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
+        """One action per call; a new chunk is denoised every `n_action_steps` calls (lerobot's DP scheme)."""
+        batch = {k: v for k, v in batch.items() if k != ACTION}
+        for key, queue in self._queues.items():
+            if key == ACTION:
+                continue
+            if key in batch:
+                while len(queue) < queue.maxlen - 1:
+                    queue.append(batch[key])
+                queue.append(batch[key])
+            else:
+                queue.clear()  # a modality that disappears is masked, never served stale
+        if len(self._queues[ACTION]) == 0:
+            stacked = {k: torch.stack(list(q), dim=1) for k, q in self._queues.items() if k != ACTION and len(q)}
+            chunk = self.predict_action_chunk(stacked, noise=noise)
+            self._queues[ACTION].extend(chunk.transpose(0, 1))
+        self._episode_step += 1
+        return self._queues[ACTION].popleft()
+
+    # ------------------------------------------------------------------ helpers
+    def _check_state(self, batch: dict[str, Tensor]) -> None:
+        if OBS_STATE not in batch:
+            raise ValueError(f"Missing observation key {OBS_STATE!r}: every HemiDiff expert needs proprioception.")
+        state = batch[OBS_STATE]
+        expected = (self.config.n_obs_steps, *self.config.robot_state_feature.shape)
+        if tuple(state.shape[1:]) != expected:
+            raise ValueError(f"{OBS_STATE!r} must have shape (B, {', '.join(map(str, expected))}), got {tuple(state.shape)}.")
+        if not bool(torch.isfinite(state).all()):
+            raise ValueError(f"{OBS_STATE!r} contains NaN or infinite values.")
+
+    def _enabled_experts(self, device: torch.device) -> Tensor:
+        disabled = set(self.config.disabled_modalities)
+        return torch.tensor(
+            [spec.name not in disabled and spec.modality not in disabled for spec in self.config.experts],
+            device=device,
+        )
+
+    def _router_training_mask(self, available: Tensor) -> Tensor:
+        """Random modality dropout for the router's loss, keeping at least one available expert per sample."""
+        p = self.config.router_modality_dropout
+        if not self.training or p <= 0 or available.shape[1] < 2:
+            return available
+        dropped = available & ~(torch.rand(available.shape, device=available.device) < p)
+        return torch.where(dropped.any(dim=1, keepdim=True), dropped, available)
+
+    def _warn_masked(self, available: Tensor) -> None:
+        if not bool(available.any(dim=1).all()):
+            raise ValueError(
+                f"Every expert is masked (missing, non-finite or disabled modality) for some sample; experts: "
+                f"{self.expert_names}, disabled: {self.config.disabled_modalities}."
+            )
+        for i, name in enumerate(self.expert_names):
+            if not bool(available[:, i].all()) and name not in self._warned_masked:
+                self._warned_masked.add(name)
+                logger.warning("HemiDiff: expert %r masked (modality missing, non-finite or disabled).", name)
+
+    def _make_guide(self, batch: dict[str, Tensor]) -> Guide | None:
+        return self.guide_factory(self, batch)
+
+    # ------------------------------------------------------------------ checkpoints
+    @classmethod
+    def _load_as_safetensor(cls, model: HemiDiffPolicy, model_file: str, map_location: str, strict: bool):
+        """Load every weight, refusing a checkpoint with missing, unexpected or mis-shaped tensors."""
+        try:
+            state = load_file(model_file, device=str(map_location) if map_location else "cpu")
+        except Exception as err:  # safetensors raises several types for truncated or corrupt files
+            raise ValueError(f"Cannot read HemiDiff checkpoint {model_file}: {err}") from err
+        check_state_dict(model.state_dict(), state, model_file)
+        model.load_state_dict(state, strict=True)
+        return model
+
+    def generate_model_card(self, *args, **kwargs) -> ModelCard:
+        card = super().generate_model_card(*args, **kwargs)
+        card.text += "\n" + describe_experts(self.config)
+        return card
+
+
+def describe_experts(config: HemiDiffConfig) -> str:
+    """A Markdown section naming the experts, their modalities and keys, the router and the arm layout."""
+    lines = [
+        "## HemiDiff experts",
+        "",
+        f"Router: `{config.router_mode}`; left arm dims {config.left_arm_dims}, right arm dims "
+        f"{config.right_arm_dims}; scheduler {config.noise_scheduler_type} ({config.num_train_timesteps} steps).",
+        "",
+        "| expert | modality | observation keys (+ observation.state) |",
+        "|---|---|---|",
+    ]
+    lines += [
+        f"| {spec.name} | {spec.modality} | {', '.join(spec.input_keys) or '-'} |" for spec in config.experts
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def check_state_dict(expected: dict[str, Tensor], loaded: dict[str, Tensor], source: str) -> None:
+    """Raise ValueError naming missing, unexpected and mis-shaped tensors of a checkpoint."""
+    missing = sorted(set(expected) - set(loaded))
+    unexpected = sorted(set(loaded) - set(expected))
+    mis_shaped = sorted(
+        f"{k} (checkpoint {tuple(loaded[k].shape)}, model {tuple(expected[k].shape)})"
+        for k in set(expected) & set(loaded)
+        if loaded[k].shape != expected[k].shape
+    )
+    problems = []
+    for label, names in (("missing", missing), ("unexpected", unexpected), ("mis-shaped", mis_shaped)):
+        if names:
+            shown = ", ".join(names[:8]) + (f", ... ({len(names)} in all)" if len(names) > 8 else "")
+            problems.append(f"{label}: {shown}")
+    if problems:
+        raise ValueError(f"Checkpoint {source} does not match the HemiDiff config: " + "; ".join(problems))
+
+
+def _masked_mse(prediction: Tensor, target: Tensor, weight: Tensor) -> Tensor:
+    """Mean squared error over (B, T, A) with a (B, T) weight, averaged over weighted elements."""
+    squared = (prediction - target).pow(2).mean(dim=-1)
+    return (squared * weight).sum() / weight.sum().clamp_min(1.0)

@@ -1,0 +1,52 @@
+"""Pre/post-processing pipelines of HemiDiff (LeRobot's four standard steps: device, rename, normalizer,
+unnormalizer).
+
+Actions and state are min-max normalised to [-1, 1]; images mean-std as lerobot does; point clouds per channel
+(xyz and colour/feature channels: the dataset statistics are computed over the last axis, never per point index);
+tactile per pad (stored channels last). The statistics are guarded before use: a min-max range narrower than
+`config.normalization_min_range` is widened symmetrically around its centre and a standard deviation below
+`config.normalization_min_std` is raised to it, so a dimension that is nearly constant in the demonstrations (an object
+quaternion in scripted demos, a joint that never moves) cannot map a small deviation at run time to a huge input.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
+
+from .configuration_hemidiff import HemiDiffConfig
+
+
+def guard_stats(
+    stats: dict[str, dict[str, Any]] | None, min_range: float, min_std: float
+) -> dict[str, dict[str, Any]] | None:
+    """A copy of `stats` with min-max ranges widened to >= min_range and std raised to >= min_std."""
+    if stats is None:
+        return None
+    guarded: dict[str, dict[str, Any]] = {}
+    for key, feature_stats in stats.items():
+        entry = dict(feature_stats)
+        if "min" in entry and "max" in entry:
+            low = torch.as_tensor(np.asarray(entry["min"]), dtype=torch.float32)
+            high = torch.as_tensor(np.asarray(entry["max"]), dtype=torch.float32)
+            centre, half = (low + high) / 2, torch.clamp((high - low) / 2, min=min_range / 2)
+            entry["min"], entry["max"] = centre - half, centre + half
+        if "std" in entry:
+            entry["std"] = torch.clamp(torch.as_tensor(np.asarray(entry["std"]), dtype=torch.float32), min=min_std)
+        guarded[key] = entry
+    return guarded
+
+
+def make_hemidiff_pre_post_processors(
+    config: HemiDiffConfig,
+    dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """rename -> batch -> device -> normalize; post: unnormalize -> cpu, with guarded statistics."""
+    stats = guard_stats(dataset_stats, config.normalization_min_range, config.normalization_min_std)
+    return make_default_pre_post_processors(config, stats)

@@ -1,0 +1,123 @@
+"""Inference: determinism given noise, shapes, once-per-chunk encoders, once-per-step U-Nets, queues, bad input."""
+
+import pytest
+import torch
+from helpers import input_features, random_batch, tiny_config
+
+from lerobot_hemidiff.configuration_hemidiff import ExpertSpec
+from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
+
+
+@pytest.fixture(scope="module")
+def policy():
+    torch.manual_seed(0)
+    return HemiDiffPolicy(tiny_config()).eval()
+
+
+def test_predict_is_deterministic_given_noise_and_shaped(policy):
+    batch = random_batch(policy.config, with_action=False)
+    noise = torch.randn(3, policy.config.horizon, 14)
+    first = policy.predict_action_chunk(batch, noise=noise)
+    second = policy.predict_action_chunk(batch, noise=noise.clone())
+    assert first.shape == (3, policy.config.n_action_steps, 14)
+    assert torch.isfinite(first).all()
+    assert torch.equal(first, second)
+    other = policy.predict_action_chunk(batch, noise=torch.randn_like(noise))
+    assert not torch.equal(first, other)
+
+
+def test_encoders_run_once_per_chunk_unets_once_per_step(policy):
+    counts = {"encoder": 0, "unet": 0, "router": 0}
+
+    def counter(name):
+        def hook(*_):
+            counts[name] += 1
+        return hook
+
+    model = policy.ema_model
+    handles = [e.encoder.register_forward_hook(counter("encoder")) for e in model.experts]
+    handles += [e.unet.register_forward_hook(counter("unet")) for e in model.experts]
+    handles.append(model.router.register_forward_hook(counter("router")))
+    try:
+        policy.predict_action_chunk(random_batch(policy.config, with_action=False))
+    finally:
+        for h in handles:
+            h.remove()
+    n, steps = len(model.experts), policy.config.num_train_timesteps
+    assert counts == {"encoder": n, "unet": n * steps, "router": 1}
+
+
+def test_select_action_replans_every_n_action_steps(policy):
+    policy.reset()
+    calls = []
+    original = policy.predict_action_chunk
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return original(*args, **kwargs)
+
+    policy.predict_action_chunk = spy
+    try:
+        batch = {k: v[:, -1] for k, v in random_batch(policy.config, with_action=False).items()}
+        actions = [policy.select_action(batch) for _ in range(2 * policy.config.n_action_steps)]
+    finally:
+        del policy.predict_action_chunk
+    assert len(calls) == 2
+    assert actions[0].shape == (3, 14)
+
+
+def test_nan_state_raises(policy):
+    batch = random_batch(policy.config, with_action=False)
+    batch["observation.state"][0, 0, 3] = float("nan")
+    with pytest.raises(ValueError, match="observation.state.*NaN"):
+        policy.predict_action_chunk(batch)
+
+
+def test_missing_state_raises(policy):
+    batch = random_batch(policy.config, with_action=False)
+    del batch["observation.state"]
+    with pytest.raises(ValueError, match="Missing observation key 'observation.state'"):
+        policy.predict_action_chunk(batch)
+
+
+def test_wrong_image_shape_raises_naming_key(policy):
+    batch = random_batch(policy.config, with_action=False)
+    batch["observation.images.cam0"] = torch.rand(3, 2, 3, 32, 32)
+    with pytest.raises(ValueError, match="observation.images.cam0"):
+        policy.predict_action_chunk(batch)
+
+
+def test_validate_features_errors():
+    with pytest.raises(ValueError, match="missing observation key 'observation.depth'"):
+        HemiDiffPolicy(tiny_config(experts=[ExpertSpec(name="d", modality="pointcloud", input_keys=["observation.depth"])]))
+    with pytest.raises(ValueError, match="(?i)unknown modality 'sonar'"):
+        tiny_config(modalities=["sonar"])
+    with pytest.raises(ValueError, match="must partition the 14 action dimensions"):
+        HemiDiffPolicy(tiny_config(left_arm_dims=[0, 1, 2], right_arm_dims=[7, 8]))
+    with pytest.raises(ValueError, match="missing observation key observation.tactile"):
+        HemiDiffPolicy(tiny_config(input_features=input_features(tactile=False), experts=[
+            ExpertSpec(name="tac", modality="tactile")]))
+    with pytest.raises(ValueError, match="unknown experts"):
+        HemiDiffPolicy(tiny_config(disabled_modalities=["lidar"]))
+
+
+def test_default_experts_follow_dataset_features():
+    config = tiny_config(input_features=input_features(images=2, pointcloud=False))
+    HemiDiffPolicy(config)
+    assert [(s.name, s.input_keys) for s in config.experts] == [
+        ("rgb", ["observation.images.cam0", "observation.images.cam1"]),
+        ("tactile", ["observation.tactile"]),
+    ]
+    concat = tiny_config(feature_concat=True)
+    HemiDiffPolicy(concat)
+    assert len(concat.experts) == 1 and concat.experts[0].modality == "concat"
+    assert set(concat.experts[0].input_keys) == {
+        "observation.images.cam0", "observation.pointcloud", "observation.tactile"}
+
+
+def test_feature_concat_zero_fills_a_missing_modality():
+    policy = HemiDiffPolicy(tiny_config(feature_concat=True)).eval()
+    batch = random_batch(policy.config, with_action=False)
+    del batch["observation.tactile"]
+    actions = policy.predict_action_chunk(batch)
+    assert torch.isfinite(actions).all()

@@ -1,0 +1,111 @@
+"""Training: expert independence, router isolation, padding mask, per-expert modality availability, EMA."""
+
+import pytest
+import torch
+from helpers import random_batch, tiny_config
+
+from lerobot_hemidiff.ema import ema_decay
+from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy, _masked_mse
+
+
+def grads(loss, params):
+    return torch.autograd.grad(loss, params, retain_graph=True, allow_unused=True)
+
+
+@pytest.fixture(scope="module")
+def policy():
+    torch.manual_seed(0)
+    return HemiDiffPolicy(tiny_config(router_modality_dropout=0.0)).train()
+
+
+def test_gradient_to_each_expert_equals_gradient_of_its_own_loss(policy):
+    batch = random_batch(policy.config)
+    losses, _ = policy.compute_losses(batch)
+    total = torch.stack(list(losses.values())).sum()
+    for i, name in enumerate(policy.expert_names):
+        params = list(policy.model.experts[i].parameters())
+        from_total = grads(total, params)
+        from_own = grads(losses[name], params)
+        for g_total, g_own in zip(from_total, from_own):
+            assert g_own is not None
+            assert torch.allclose(g_total, g_own, atol=1e-6)
+        for j, other in enumerate(policy.expert_names):
+            if j != i:
+                for g in grads(losses[other], params):
+                    assert g is None or torch.count_nonzero(g) == 0
+
+
+def test_router_loss_reaches_only_the_router(policy):
+    losses, _ = policy.compute_losses(random_batch(policy.config))
+    router_params = list(policy.model.router.parameters())
+    assert any(torch.count_nonzero(g) > 0 for g in grads(losses["router"], router_params))
+    expert_params = [p for e in policy.model.experts for p in e.parameters()]
+    for g in grads(losses["router"], expert_params):
+        assert g is None or torch.count_nonzero(g) == 0
+    for name in policy.expert_names:
+        for g in grads(losses[name], router_params):
+            assert g is None or torch.count_nonzero(g) == 0
+
+
+def test_forward_reports_per_expert_losses_and_router_weights(policy):
+    loss, info = policy.forward(random_batch(policy.config))
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    for name in policy.expert_names:
+        assert info[f"loss_{name}"] > 0
+    assert "loss_router" in info
+    for arm in ("left", "right"):
+        total = sum(info[f"router_w_{arm}_{n}"] for n in policy.expert_names)
+        assert total == pytest.approx(1.0, abs=1e-5)
+    assert sum(info[f"loss_{n}"] for n in [*policy.expert_names, "router"]) == pytest.approx(loss.item(), rel=1e-5)
+
+
+def test_padded_actions_are_masked_out_of_the_loss(policy):
+    prediction, target = torch.zeros(2, 4, 3), torch.ones(2, 4, 3)
+    target[:, 2:] = 100.0  # padded steps
+    weight = torch.tensor([[1.0, 1.0, 0.0, 0.0]] * 2)
+    assert _masked_mse(prediction, target, weight).item() == pytest.approx(1.0)
+    batch = random_batch(policy.config)
+    torch.manual_seed(1)
+    unpadded, _ = policy.compute_losses(batch)
+    batch["action_is_pad"][:, 4:] = True
+    torch.manual_seed(1)
+    padded, _ = policy.compute_losses(batch)
+    assert all(not torch.allclose(unpadded[k], padded[k]) for k in unpadded)
+
+
+def test_expert_trains_only_on_frames_with_its_modality(policy):
+    batch = random_batch(policy.config)
+    batch["observation.tactile"][0] = float("nan")
+    losses, _ = policy.compute_losses(batch)
+    assert all(torch.isfinite(v) for v in losses.values())
+    params = list(policy.model.experts[2].parameters())
+    for g in grads(losses["tactile"], params):
+        assert g is None or torch.isfinite(g).all()
+    del batch["observation.tactile"]
+    losses, _ = policy.compute_losses(batch)
+    assert losses["tactile"].item() == 0.0
+
+
+def test_optim_params_exclude_ema_copy(policy):
+    ids = {id(p) for p in policy.get_optim_params()}
+    assert ids == {id(p) for p in policy.model.parameters()}
+    assert not any(id(p) in ids for p in policy.ema_model.parameters())
+
+
+def test_ema_schedule_and_update():
+    assert ema_decay(0, 0.75, 0.9999) == 0.0
+    assert ema_decay(10, 0.75, 0.9999) == pytest.approx(1 - 11**-0.75)
+    assert ema_decay(10**9, 0.75, 0.9999) == 0.9999
+    policy = HemiDiffPolicy(tiny_config()).train()
+    param = next(policy.model.router.parameters())
+    with torch.no_grad():
+        param.add_(1.0)
+    policy.update()  # decay 0: copy
+    assert torch.equal(next(policy.ema_model.router.parameters()), param)
+    with torch.no_grad():
+        param.add_(1.0)
+    policy.update()  # decay 1 - 2**-0.75
+    ema_param = next(policy.ema_model.router.parameters())
+    d = 1 - 2**-0.75
+    assert torch.allclose(ema_param, d * (param - 1.0) + (1 - d) * param, atol=1e-6)
+    assert int(policy.ema_updates) == 2
