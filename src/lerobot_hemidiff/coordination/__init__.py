@@ -1,0 +1,40 @@
+"""The coordination energy expert: differentiable FK of both arms, the demonstrations' reference relative
+pose, the energy (Eq. 8) and its guidance of the reverse diffusion (Eq. 9-11)."""
+
+from .energy import CoordinationEnergy, relative_pose_errors, rotation_angle
+from .guidance import COORDINATION_MODES, ChunkGuide, CoordinationGuidance, GuidanceRecord
+from .kinematics import (
+    DEFAULT_LEFT_ARM,
+    DEFAULT_RIGHT_ARM,
+    DEFAULT_ROBOT_DESCRIPTION,
+    ArmChain,
+    BimanualKinematics,
+    RobotDescriptionMismatchError,
+    description_fingerprint,
+    kinematic_mjcf,
+    load_robot_description,
+)
+from .reference import DemonstrationReference, load_episodes, mean_rotation, sliding_window_mean
+
+__all__ = [
+    "COORDINATION_MODES",
+    "DEFAULT_LEFT_ARM",
+    "DEFAULT_RIGHT_ARM",
+    "DEFAULT_ROBOT_DESCRIPTION",
+    "ArmChain",
+    "BimanualKinematics",
+    "ChunkGuide",
+    "CoordinationEnergy",
+    "CoordinationGuidance",
+    "DemonstrationReference",
+    "GuidanceRecord",
+    "RobotDescriptionMismatchError",
+    "description_fingerprint",
+    "kinematic_mjcf",
+    "load_episodes",
+    "load_robot_description",
+    "mean_rotation",
+    "relative_pose_errors",
+    "rotation_angle",
+    "sliding_window_mean",
+]

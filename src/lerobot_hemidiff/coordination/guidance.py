@@ -1,0 +1,183 @@
+"""Coordination guidance (Eq. 9-11): at each reverse step, push the predicted noise along the energy gradient.
+
+The sampler calls ``eps = guide(sample, eps, timestep)`` at every reverse step. The guide returns
+
+    eps + lambda * sqrt(1 - alphabar_k) * clip(grad_x E(x_k))
+
+with ``x_k`` the normalised noisy chunk. The sign is ``+``: with epsilon prediction the DDPM mean (and the
+DDIM update) is ``(x_k - sqrt(1 - alphabar_k) * eps) / sqrt(alpha_k)`` up to constants, so adding the
+energy gradient to ``eps`` moves the sample AGAINST the gradient, i.e. lowers E. (Eq. 9's
+``eps_coord = -grad E`` read literally as an addition to ``eps`` would raise E.) ``sqrt(1 - alphabar_k)`` is
+the usual score-to-noise scale (``eps = -sqrt(1 - alphabar_k) * score``), so the guidance acts on the
+sample with the same weight at every noise level. The gradient goes through forward kinematics only: it is
+taken w.r.t. a detached copy of the sample, never through the denoising networks. ``lambda = 0`` returns
+``eps`` itself (the same object), so sampling is exactly the unguided one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import nn
+
+from .energy import CoordinationEnergy
+from .reference import DemonstrationReference
+
+COORDINATION_MODES = ("time", "proprio")
+
+
+@dataclass
+class GuidanceRecord:
+    """Energy of the chunk at one guided reverse step, before that step's guidance."""
+
+    timestep: int
+    """The scheduler timestep (diffusion step k)."""
+    energy: torch.Tensor
+    """``(B,)`` coordination energy of the noisy sample at that step."""
+    grad_norm: torch.Tensor
+    """``(B,)`` norm of the energy gradient before clipping."""
+
+
+@dataclass
+class ChunkGuide:
+    """The guidance callable for one action chunk: ``eps = guide(sample, eps, timestep)``.
+
+    ``history`` holds one :class:`GuidanceRecord` per guided step (first = noisiest); :meth:`energy`
+    evaluates E on any sample (e.g. the final denoised chunk).
+    """
+
+    energy_fn: CoordinationEnergy
+    """The coordination energy."""
+    ref_translation: torch.Tensor
+    """``(B, H, 3)`` reference translation per action of the chunk."""
+    ref_rotation: torch.Tensor
+    """``(B, H, 3, 3)`` reference rotation per action of the chunk."""
+    alphas_cumprod: torch.Tensor
+    """The scheduler's ``alphas_cumprod`` (indexed by timestep)."""
+    guided_timesteps: frozenset[int]
+    """Timesteps at which guidance is applied."""
+    coordination_lambda: float
+    """Guidance strength lambda."""
+    grad_clip_norm: float | None
+    """Per-chunk clip on the energy gradient's norm; ``None`` for no clipping."""
+    history: list[GuidanceRecord] = field(default_factory=list)
+    """Energy at each guided step, in call order."""
+
+    def energy(self, sample: torch.Tensor) -> torch.Tensor:
+        """Coordination energy ``(B,)`` of a normalised chunk ``(B, H, D)`` (no gradient)."""
+        with torch.no_grad():
+            return self.energy_fn(sample, self.ref_translation, self.ref_rotation)
+
+    def __call__(self, sample: torch.Tensor, eps: torch.Tensor, timestep: int | torch.Tensor) -> torch.Tensor:
+        step = int(timestep)
+        if self.coordination_lambda == 0 or step not in self.guided_timesteps:
+            return eps
+        if sample.shape[:2] != self.ref_translation.shape[:2]:
+            raise ValueError(
+                f"sample {tuple(sample.shape)} does not match the guide's chunk {tuple(self.ref_translation.shape[:2])}"
+            )
+        with torch.enable_grad():
+            x = sample.detach().to(torch.float32).requires_grad_(True)
+            energy = self.energy_fn(x, self.ref_translation, self.ref_rotation)
+            (grad,) = torch.autograd.grad(energy.sum(), x)
+        grad_norm = grad.flatten(1).norm(dim=-1)
+        self.history.append(GuidanceRecord(step, energy.detach(), grad_norm))
+        if self.grad_clip_norm is not None:
+            factor = (self.grad_clip_norm / grad_norm.clamp_min(1e-12)).clamp(max=1.0)
+            grad = grad * factor.view(-1, *([1] * (grad.ndim - 1)))
+        scale = (1.0 - self.alphas_cumprod[step]).sqrt().item()
+        return eps + (self.coordination_lambda * scale * grad).to(eps.dtype)
+
+
+class CoordinationGuidance(nn.Module):
+    """Holds the energy and the reference (both in the checkpoint) and prepares one chunk's guide.
+
+    Args:
+        energy: the coordination energy (kinematics + action range + weights).
+        reference: the demonstrations' reference relative pose per episode step.
+        coordination_lambda: guidance strength lambda (0 = unguided, exactly).
+        grad_clip_norm: clip on each chunk's energy-gradient norm (over all its actions and dims) before
+            scaling; ``None`` disables clipping.
+        last_k_steps: guide only the last ``k`` reverse steps (the least noisy); ``None`` guides every step.
+        mode: ``"time"`` (reference at the episode step since reset) or ``"proprio"`` (the demonstration
+            step whose mean proprioception is nearest to the current one).
+    """
+
+    def __init__(
+        self,
+        energy: CoordinationEnergy,
+        reference: DemonstrationReference,
+        coordination_lambda: float = 1.0,
+        grad_clip_norm: float | None = None,
+        last_k_steps: int | None = None,
+        mode: str = "time",
+    ):
+        super().__init__()
+        if coordination_lambda < 0:
+            raise ValueError(f"coordination_lambda must be >= 0, got {coordination_lambda}")
+        if grad_clip_norm is not None and grad_clip_norm <= 0:
+            raise ValueError(f"coordination grad clip must be > 0 or None, got {grad_clip_norm}")
+        if last_k_steps is not None and last_k_steps < 1:
+            raise ValueError(f"coordination last_k_steps must be >= 1 or None, got {last_k_steps}")
+        if mode not in COORDINATION_MODES:
+            raise ValueError(f"coordination_mode must be one of {COORDINATION_MODES}, got {mode!r}")
+        self.energy, self.reference = energy, reference
+        self.coordination_lambda, self.grad_clip_norm = float(coordination_lambda), grad_clip_norm
+        self.last_k_steps, self.mode = last_k_steps, mode
+
+    def chunk_steps(
+        self,
+        horizon: int,
+        current_step: torch.Tensor | None = None,
+        proprio: torch.Tensor | None = None,
+        current_action_index: int = 0,
+    ) -> torch.Tensor:
+        """Episode step ``(B, H)`` of each action of the chunk.
+
+        ``time`` mode takes ``current_step`` ``(B,)`` (steps since ``reset()``); ``proprio`` mode takes the
+        current (unnormalised) proprioception ``(B, D)`` and uses the matched demonstration step. Action
+        ``h`` of the chunk gets ``step + h - current_action_index``, where ``current_action_index`` is the
+        chunk index of the action taken at the current step (``n_obs_steps - 1`` in LeRobot's diffusion
+        layout). Steps before 0 or past the demonstrations' end are clamped by the reference.
+        """
+        if self.mode == "time":
+            if current_step is None:
+                raise ValueError("coordination_mode 'time' needs current_step (episode steps since reset), got None")
+            step = torch.as_tensor(current_step).reshape(-1)
+        else:
+            if proprio is None:
+                raise ValueError("coordination_mode 'proprio' needs the current proprioception (B, D), got None")
+            step = self.reference.match_phase(proprio)
+        offsets = torch.arange(horizon, device=step.device) - current_action_index
+        return step.to(torch.long).unsqueeze(-1) + offsets
+
+    def chunk_guide(
+        self,
+        scheduler,
+        horizon: int,
+        current_step: torch.Tensor | None = None,
+        proprio: torch.Tensor | None = None,
+        current_action_index: int = 0,
+    ) -> ChunkGuide:
+        """The guide for one chunk, for a diffusers scheduler (DDPM or DDIM) whose ``set_timesteps`` has
+        been called; see :meth:`chunk_steps` for the other arguments."""
+        if scheduler.config.prediction_type != "epsilon":
+            raise ValueError(
+                f"coordination guidance is defined for epsilon prediction; the scheduler predicts "
+                f"{scheduler.config.prediction_type!r}"
+            )
+        timesteps = [int(t) for t in scheduler.timesteps]
+        guided = timesteps if self.last_k_steps is None else timesteps[-self.last_k_steps :]
+        ref_translation, ref_rotation = self.reference.at_steps(
+            self.chunk_steps(horizon, current_step, proprio, current_action_index)
+        )
+        return ChunkGuide(
+            energy_fn=self.energy,
+            ref_translation=ref_translation,
+            ref_rotation=ref_rotation,
+            alphas_cumprod=scheduler.alphas_cumprod.to(torch.float32),
+            guided_timesteps=frozenset(guided),
+            coordination_lambda=self.coordination_lambda,
+            grad_clip_norm=self.grad_clip_norm,
+        )
