@@ -40,9 +40,19 @@ def grasp_rotation(arm: str, approach, closing) -> np.ndarray:
     return np.column_stack([x, y, np.cross(x, y)])
 
 
-def top_down(arm: str, closing_yaw: float) -> np.ndarray:
-    """TCP rotation pointing the fingers straight down, closing along the horizontal direction ``closing_yaw``."""
-    return grasp_rotation(arm, [0.0, 0.0, -1.0], [np.cos(closing_yaw), np.sin(closing_yaw), 0.0])
+INWARD = {"left": np.array([1.0, 0.0, 0.0]), "right": np.array([-1.0, 0.0, 0.0])}
+"""World direction from each arm's base toward the table centre."""
+
+
+def top_down(arm: str, closing_yaw: float, tilt: float = 0.0) -> np.ndarray:
+    """TCP rotation pointing the fingers down, closing along the horizontal direction ``closing_yaw``; ``tilt``
+    (radians) leans the fingers away from the arm's base (keeping the wrist back, out of the other arm's way)."""
+    closing = np.array([np.cos(closing_yaw), np.sin(closing_yaw), 0.0])
+    inward = np.cross(closing, [0.0, 0.0, 1.0])
+    if inward @ INWARD[arm] < 0:
+        inward = -inward
+    approach = np.sin(tilt) * inward - np.cos(tilt) * np.array([0.0, 0.0, 1.0])
+    return grasp_rotation(arm, approach, closing)
 
 
 @dataclass

@@ -1,0 +1,154 @@
+"""Handover (coordination): the left arm picks up a bar, hands it to the right arm, which places it on a target.
+
+The bar (long axis along its x) spawns on the left half of the table, the target disc on the right half, both
+randomised. Left and right grasps are held at the bar's two ends, so the arms must coordinate mid-air.
+
+Stages: 1 the left arm holds the bar lifted, 2 both arms hold it, 3 handed over (only the right arm holds it,
+lifted, left fingers clear), 4 (with ``place_on_target``) the bar rests on the target (centre within
+``target_tolerance`` in xy, at table height, tilt under 15 degrees, left arm not touching). Success is the last
+stage, held ``hold_steps`` control steps. Dropping the bar off the table fails.
+
+Difficulty fields (:class:`HandoverDifficulty`):
+
+| field | easy | medium | hard |
+|---|---|---|---|
+| ``place_on_target`` (adds stage 4) | False | True | True |
+| ``bar_xy_range`` (m, half-range) | (0.03, 0.04) | (0.04, 0.06) | (0.05, 0.08) |
+| ``bar_yaw_range_deg`` (half-range) | 5 | 15 | 25 |
+| ``target_xy_range`` (m, half-range) | (0.02, 0.03) | (0.03, 0.05) | (0.04, 0.07) |
+| ``target_tolerance`` (m) | 0.05 | 0.04 | 0.025 |
+| ``hold_steps`` | 3 | 3 | 5 |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from gym_bimanual.base_env import FALL_HEIGHT, BimanualEnv, TaskStatus
+from gym_bimanual.geometry import quat_from_yaw, tilt_deg
+
+BAR_BODY = "bar"
+BAR_HALF = (0.12, 0.015, 0.015)
+"""Half sizes (m) of the bar."""
+GRASP_OFFSET = 0.08
+"""Distance (m) of each arm's grasp point from the bar centre along the bar's x axis (left at -, right at +)."""
+BAR_CENTRE = (-0.2, 0.0)
+"""Mean spawn position (m) of the bar centre."""
+TARGET_CENTRE = (0.22, 0.0)
+"""Mean position (m) of the target disc."""
+TARGET_RADIUS = 0.05
+LIFTED = 0.04
+"""Height (m) above rest at which the bar counts as lifted."""
+
+
+@dataclass(frozen=True)
+class HandoverDifficulty:
+    """Stages, randomisation ranges and tolerances of Handover."""
+
+    place_on_target: bool = False
+    """Whether success needs the bar placed on the target (stage 4) rather than just handed over."""
+    bar_xy_range: tuple[float, float] = (0.03, 0.04)
+    """Half-range (m) of the bar centre's x and y around ``BAR_CENTRE``."""
+    bar_yaw_range_deg: float = 5.0
+    """Half-range (degrees) of the bar's yaw."""
+    target_xy_range: tuple[float, float] = (0.02, 0.03)
+    """Half-range (m) of the target's x and y around ``TARGET_CENTRE``."""
+    target_tolerance: float = 0.05
+    """Largest xy distance (m) of the bar centre from the target centre that counts as placed."""
+    hold_steps: int = 3
+    """Consecutive control steps the success condition must hold."""
+
+
+class HandoverEnv(BimanualEnv):
+    """Left arm picks the bar, hands it to the right arm, which (from medium on) places it on the target."""
+
+    task_description = "Pick up the bar with the left arm, hand it to the right arm and place it on the target."
+    difficulty_presets = {
+        "easy": HandoverDifficulty(),
+        "medium": HandoverDifficulty(True, (0.04, 0.06), 15.0, (0.03, 0.05), 0.04, 3),
+        "hard": HandoverDifficulty(True, (0.05, 0.08), 25.0, (0.04, 0.07), 0.025, 5),
+    }
+
+    @property
+    def num_stages(self) -> int:
+        return 4 if self.difficulty.place_on_target else 3
+
+    def _add_objects(self, spec: mujoco.MjSpec) -> None:
+        bar = spec.worldbody.add_body(name=BAR_BODY)
+        bar.add_freejoint(name="bar/free")
+        bar.add_geom(
+            name="bar/geom",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=BAR_HALF,
+            mass=0.15,
+            rgba=[0.85, 0.2, 0.2, 1],
+            condim=4,
+            friction=[1.0, 0.005, 0.0001],
+        )
+        target = spec.worldbody.add_body(name="target", mocap=True)
+        target.add_geom(
+            name="target/disc",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[TARGET_RADIUS, 0.0005, 0],
+            contype=0,
+            conaffinity=0,
+            rgba=[0.2, 0.8, 0.3, 1],
+        )
+
+    def _reset_objects(self, rng: np.random.Generator) -> None:
+        d = self.difficulty
+        xy = np.asarray(BAR_CENTRE) + rng.uniform(-1, 1, 2) * np.asarray(d.bar_xy_range)
+        yaw = np.deg2rad(rng.uniform(-d.bar_yaw_range_deg, d.bar_yaw_range_deg))
+        adr = self.model.joint("bar/free").qposadr[0]
+        self.data.qpos[adr : adr + 7] = [xy[0], xy[1], BAR_HALF[2], *quat_from_yaw(yaw)]
+        target_xy = np.asarray(TARGET_CENTRE) + rng.uniform(-1, 1, 2) * np.asarray(d.target_xy_range)
+        self.data.mocap_pos[self.model.body("target").mocapid[0]] = [target_xy[0], target_xy[1], 0.0005]
+        self._bar_geoms = self._body_geoms(BAR_BODY)
+        self._handed_over = False
+
+    def privileged_state(self) -> dict[str, np.ndarray]:
+        """``bar_pose`` (7: xyz + wxyz quaternion) and ``target_pos`` (3, on the table surface)."""
+        return {"bar_pose": self.body_pose(BAR_BODY), "target_pos": self.data.body("target").xpos.copy()}
+
+    def _evaluate(self) -> TaskStatus:
+        d = self.difficulty
+        pose = self.body_pose(BAR_BODY)
+        height = pose[2] - BAR_HALF[2]
+        left = self._arm_grasps("left", self._bar_geoms)
+        right = self._arm_grasps("right", self._bar_geoms)
+        left_touch = any(
+            self._geoms_touch(self._finger_geoms[f], self._bar_geoms) for f in ("left/left_finger_link", "left/right_finger_link")
+        )
+        lifted = height > LIFTED
+        if right and lifted and not left_touch:
+            self._handed_over = True
+        target_error = float(np.linalg.norm(pose[:2] - self.data.body("target").xpos[:2]))
+        placed = (
+            self._handed_over
+            and target_error <= d.target_tolerance
+            and height < 0.005
+            and tilt_deg(pose[3:]) < 15.0
+            and not left_touch
+        )
+        if d.place_on_target and placed:
+            stage, progress = 4, 0.0
+        elif self._handed_over:
+            stage, progress = 3, float(np.exp(-5.0 * target_error))
+        elif left and right:
+            stage, progress = 2, 0.5
+        elif left and lifted:
+            stage, progress = 1, 0.5 * float(right)
+        else:
+            reach = np.linalg.norm(self.tcp_pose("left")[:3, 3] - pose[:3])
+            stage, progress = 0, float(np.exp(-5.0 * reach))
+        success = stage == self.num_stages and (d.place_on_target or (right and lifted and not left_touch))
+        return TaskStatus(
+            stage=stage,
+            success=success,
+            progress=progress,
+            failed=bool(pose[2] < FALL_HEIGHT),
+            extra={"target_error": target_error, "handed_over": self._handed_over},
+        )
