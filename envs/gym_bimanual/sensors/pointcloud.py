@@ -1,0 +1,83 @@
+"""Depth images -> a fixed-size world-frame point cloud (the DP3 / HemiDiff recipe).
+
+1. Back-project every pixel of every camera (pinhole model from MuJoCo's ``fovy``, principal point at the image
+   centre, pixel centres at ``u + 0.5``; MuJoCo cameras look along -z with +y up) and move it to the world frame
+   with ``cam_xmat`` / ``cam_xpos``.
+2. Drop pixels at the far plane (nothing was hit) and pixels a caller excludes (e.g. an occlusion patch), then
+   crop to the workspace box.
+3. Farthest-point sampling to ``num_points``. Exact FPS over all ~30k fused pixels costs O(N * M); the candidates
+   are first thinned by a uniform stride to at most ``FPS_CANDIDATES_PER_POINT * num_points`` points (the pixel
+   grid is already uniform per camera, so this keeps the spatial coverage) and FPS then runs exactly on those.
+   The first sample is the candidate farthest from the candidates' centroid, so the result is deterministic.
+   With fewer candidates than ``num_points`` every candidate is kept and the list is padded by repeating them;
+   with none at all the cloud is all zeros.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+FPS_CANDIDATES_PER_POINT = 8
+"""Candidates kept per output point before farthest-point sampling (a speed / coverage trade-off)."""
+
+
+def camera_points(model: mujoco.MjModel, data: mujoco.MjData, cam_id: int, depth: np.ndarray) -> np.ndarray:
+    """World-frame xyz (H*W, 3) of every pixel of a depth image from camera ``cam_id`` (row-major order)."""
+    height, width = depth.shape
+    focal = 0.5 * height / np.tan(np.deg2rad(model.cam_fovy[cam_id]) / 2)
+    u = (np.arange(width) + 0.5 - width / 2) / focal
+    v = (np.arange(height) + 0.5 - height / 2) / focal
+    d = depth.astype(np.float64)
+    local = np.stack([u[None, :] * d, -v[:, None] * d, -d], axis=-1).reshape(-1, 3)
+    rotation = data.cam_xmat[cam_id].reshape(3, 3)
+    return local @ rotation.T + data.cam_xpos[cam_id]
+
+
+def valid_pixels(depth: np.ndarray, far: float, excluded: np.ndarray | None = None) -> np.ndarray:
+    """Boolean (H*W,) mask of pixels that hit something and are not ``excluded`` (a bool (H, W) mask)."""
+    keep = depth.reshape(-1) < far * (1 - 1e-4)
+    if excluded is not None:
+        if excluded.shape != depth.shape:
+            raise ValueError(f"excluded-pixel mask has shape {excluded.shape}, expected the image's {depth.shape}")
+        keep &= ~excluded.reshape(-1)
+    return keep
+
+
+def in_box(xyz: np.ndarray, box: tuple[tuple[float, float, float], tuple[float, float, float]]) -> np.ndarray:
+    """Boolean mask of points inside the axis-aligned box ``(min xyz, max xyz)`` (bounds included)."""
+    low, high = np.asarray(box[0]), np.asarray(box[1])
+    return np.all((xyz >= low) & (xyz <= high), axis=1)
+
+
+def farthest_point_sample(xyz: np.ndarray, num_points: int) -> np.ndarray:
+    """Indices (num_points,) into ``xyz`` (M, 3) chosen by stride-thinned farthest-point sampling (module doc)."""
+    count = len(xyz)
+    if num_points <= 0:
+        raise ValueError(f"num_points must be positive, got {num_points}")
+    if count == 0:
+        raise ValueError("cannot sample from an empty point set")
+    candidates = np.arange(count)
+    limit = FPS_CANDIDATES_PER_POINT * num_points
+    if count > limit:
+        candidates = np.linspace(0, count - 1, limit).astype(np.int64)
+    pts = xyz[candidates].astype(np.float32)
+    if len(pts) <= num_points:
+        return candidates[np.resize(np.arange(len(pts)), num_points)]
+    x, y, z = (np.ascontiguousarray(pts[:, i]) for i in range(3))
+    nearest = np.full(len(pts), np.inf, dtype=np.float32)
+    scratch = np.empty_like(nearest)
+    delta = np.empty_like(nearest)
+    chosen = np.empty(num_points, dtype=np.int64)
+    current = int(np.argmax(((pts - pts.mean(axis=0)) ** 2).sum(axis=1)))
+    for i in range(num_points):
+        chosen[i] = current
+        np.subtract(x, x[current], out=delta)
+        np.multiply(delta, delta, out=scratch)
+        np.subtract(y, y[current], out=delta)
+        scratch += delta * delta
+        np.subtract(z, z[current], out=delta)
+        scratch += delta * delta
+        np.minimum(nearest, scratch, out=nearest)
+        current = int(np.argmax(nearest))
+    return candidates[chosen]
