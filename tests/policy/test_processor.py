@@ -1,0 +1,43 @@
+"""Processor: the four standard step names, guarded statistics, per-channel point-cloud normalisation."""
+
+import torch
+from helpers import tiny_config
+
+from lerobot_hemidiff.processor_hemidiff import guard_stats, make_hemidiff_pre_post_processors
+
+
+def stats():
+    return {
+        "observation.state": {"min": torch.zeros(14), "max": torch.cat([torch.full((13,), 2.0), torch.tensor([1e-4])])},
+        "observation.pointcloud": {"min": torch.tensor([-1.0, -1, 0, 0, 0, 0]), "max": torch.tensor([1.0, 1, 1, 1, 1, 1])},
+        "observation.tactile": {"min": torch.zeros(4), "max": torch.full((4,), 2.0)},
+        "observation.images.cam0": {"mean": torch.full((3, 1, 1), 0.5), "std": torch.full((3, 1, 1), 1e-6)},
+        "action": {"min": -torch.ones(14), "max": torch.ones(14)},
+    }
+
+
+def test_guard_widens_narrow_ranges_and_small_std():
+    guarded = guard_stats(stats(), min_range=0.1, min_std=1e-3)
+    state = guarded["observation.state"]
+    assert torch.allclose(state["max"][13] - state["min"][13], torch.tensor(0.1))
+    assert torch.allclose((state["max"][13] + state["min"][13]) / 2, torch.tensor(5e-5))
+    assert torch.equal(state["max"][:13], torch.full((13,), 2.0))
+    assert torch.all(guarded["observation.images.cam0"]["std"] >= 1e-3)
+
+
+def test_pipelines_keep_lerobot_step_names_and_normalise_per_channel():
+    config = tiny_config()
+    pre, post = make_hemidiff_pre_post_processors(config, stats())
+    names = {type(s).__name__ for s in pre.steps} | {type(s).__name__ for s in post.steps}
+    assert {"RenameObservationsProcessorStep", "DeviceProcessorStep", "NormalizerProcessorStep",
+            "UnnormalizerProcessorStep"} <= names
+    points = torch.tensor([[[1.0, -1.0, 0.5, 0.0, 1.0, 0.5]] * 32])
+    out = pre({"observation.state": torch.full((1, 14), 1.0), "observation.pointcloud": points,
+               "observation.tactile": torch.ones(1, 16, 16, 4),
+               "observation.images.cam0": torch.full((1, 3, 64, 64), 0.5)})
+    assert torch.allclose(out["observation.pointcloud"][0, 0], torch.tensor([1.0, -1.0, 0.0, -1.0, 1.0, 0.0]))
+    assert torch.allclose(out["observation.tactile"], torch.zeros(1, 16, 16, 4))
+    # The nearly constant state dimension (range 1e-4) is normalised with the 0.1 floor, not blown up.
+    assert out["observation.state"][0, 13].abs() < 25
+    actions = post(torch.zeros(1, 14))
+    assert torch.allclose(actions, torch.zeros(1, 14))
