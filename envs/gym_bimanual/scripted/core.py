@@ -62,7 +62,8 @@ class Phase:
     name: str
     """Label (for logs and tests)."""
     targets: Callable[[dict], Goals]
-    """Maps ``privileged_state()`` at the phase start to (left, right) 4x4 TCP goals; ``None`` keeps the goal."""
+    """Maps the state (``privileged_state()`` plus the measured ``left_tcp``/``right_tcp`` 4x4 poses) at the phase
+    start to (left, right) 4x4 TCP goals; ``None`` keeps the goal."""
     grippers: tuple[float | None, float | None] = (None, None)
     """Gripper commands (0 closed .. 1 open) during the phase; ``None`` keeps the previous command."""
     speed: float = 0.25
@@ -74,7 +75,9 @@ class Phase:
     max_steps: int = 60
     """Control steps after which the expert moves on regardless."""
     done: Callable[[dict], bool] | None = None
-    """Optional extra completion test on ``privileged_state()`` (ends the phase once goals are commanded)."""
+    """Optional completion test on the state, replacing the convergence test (checked after ``min_steps``)."""
+    track: bool = False
+    """Re-evaluate ``targets`` at every control step (to follow moving objects) instead of once."""
 
 
 class BimanualIK:
@@ -160,44 +163,54 @@ class PhaseExpert:
         """Name of the current phase (``"done"`` after the last one)."""
         return self.phases[self.index].name if 0 <= self.index < len(self.phases) else "done"
 
+    def _state(self) -> dict:
+        state = dict(self.env.privileged_state())
+        state.update({f"{arm}_tcp": self._measured[arm] for arm in robot.ARMS})
+        return state
+
+    def _set_goals(self, phase: Phase) -> None:
+        for arm, goal in zip(robot.ARMS, phase.targets(self._state())):
+            if goal is not None:
+                self._goal[arm] = goal
+
     def _start(self, index: int) -> None:
         self.index = index
         self._steps = 0
         if index >= len(self.phases):
             return
         phase = self.phases[index]
-        state = self.env.privileged_state()
-        for arm, goal in zip(robot.ARMS, phase.targets(state)):
-            if goal is not None:
-                self._goal[arm] = goal
+        self._set_goals(phase)
         for i, g in enumerate(phase.grippers):
             if g is not None:
                 self._grip[i] = g
         self._speed_scale = self.rng.uniform(0.8, 1.2)
         self._extra_dwell = int(self.rng.integers(0, 2))
 
-    def _finished(self, phase: Phase, measured: dict[str, np.ndarray]) -> bool:
+    def _finished(self, phase: Phase) -> bool:
         if self._steps >= phase.max_steps:
             return True
-        commanded = all(np.allclose(self._cmd[a], self._goal[a]) for a in robot.ARMS)
-        if not commanded or self._steps < phase.min_steps + self._extra_dwell:
+        if self._steps < phase.min_steps + self._extra_dwell:
             return False
         if phase.done is not None:
-            return phase.done(self.env.privileged_state())
-        return all(np.linalg.norm(measured[a][:3, 3] - self._goal[a][:3, 3]) < phase.tol for a in robot.ARMS)
+            return phase.done(self._state())
+        if not all(np.allclose(self._cmd[a], self._goal[a]) for a in robot.ARMS):
+            return False
+        return all(np.linalg.norm(self._measured[a][:3, 3] - self._goal[a][:3, 3]) < phase.tol for a in robot.ARMS)
 
     def __call__(self, obs) -> np.ndarray:
         q_obs = np.asarray(obs["agent_pos"], dtype=float)
-        measured = dict(zip(robot.ARMS, self.env.ee_poses(q_obs)))
+        self._measured = dict(zip(robot.ARMS, self.env.ee_poses(q_obs)))
         if self._q_cmd is None:
             self._q_cmd = q_obs.copy()
-            self._cmd = {a: measured[a].copy() for a in robot.ARMS}
-            self._goal = {a: measured[a].copy() for a in robot.ARMS}
+            self._cmd = {a: self._measured[a].copy() for a in robot.ARMS}
+            self._goal = {a: self._measured[a].copy() for a in robot.ARMS}
             self._start(0)
-        while self.index < len(self.phases) and self._finished(self.phases[self.index], measured):
+        while self.index < len(self.phases) and self._finished(self.phases[self.index]):
             self._start(self.index + 1)
         if self.index < len(self.phases):
             phase = self.phases[self.index]
+            if phase.track and self._steps > 0:
+                self._set_goals(phase)
             speed = phase.speed * self._speed_scale * self.dt
             for arm in robot.ARMS:
                 self._cmd[arm] = _step_toward(self._cmd[arm], self._goal[arm], speed, self.angular_speed * self.dt)
