@@ -104,6 +104,11 @@ class HemiDiffConfig(PreTrainedConfig):
     feature_concat: bool = False
     # Experts (by name or modality) masked at inference, without retraining: weight 0, the rest renormalised.
     disabled_modalities: list[str] = field(default_factory=list)
+    # Build and train only these experts (by name or modality), e.g. [tactile] to train a tactile expert alone on
+    # its own dataset; compose checkpoints later with `hemidiff-compose`. Empty = every expert.
+    train_experts: list[str] = field(default_factory=list)
+    # Freeze every expert and train only the router (after composing separately trained experts).
+    train_router_only: bool = False
 
     # --- Arms ---
     # Action dimensions of the left arm (joints and gripper): they define the mask M_L.
@@ -280,6 +285,12 @@ class HemiDiffConfig(PreTrainedConfig):
             raise ValueError("`feature_concat=true` builds one concat expert: leave `experts` empty.")
         if not self.experts:
             self.experts = self.derive_experts()
+        if self.train_experts:
+            unknown = [m for m in self.train_experts if m not in {x for s in self.experts for x in (s.name, s.modality)}]
+            if unknown:
+                raise ValueError(f"`train_experts` names unknown experts {unknown}; experts are "
+                                 f"{[s.name for s in self.experts]}.")
+            self.experts = [s for s in self.experts if s.name in self.train_experts or s.modality in self.train_experts]
         names = [s.name for s in self.experts]
         if len(set(names)) != len(names) or "router" in names:
             raise ValueError(f"Expert names must be unique and not 'router', got {names}.")

@@ -75,6 +75,8 @@ class HemiDiffPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = HemiDiffModel(config)
+        if config.train_router_only:
+            self.model.experts.requires_grad_(False)
         self.ema_model = copy.deepcopy(self.model).requires_grad_(False) if config.use_ema else None
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
         self.noise_scheduler = make_noise_scheduler(config)
@@ -124,8 +126,9 @@ class HemiDiffPolicy(PreTrainedPolicy):
             0, self.noise_scheduler.config.num_train_timesteps, (batch_size,), device=actions.device
         )
         noisy = self.noise_scheduler.add_noise(actions, noise, timesteps)
-        conds, available = self.model.encode(batch)
-        expert_eps = self.model.expert_noise(noisy, timesteps, conds)
+        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.config.train_router_only):
+            conds, available = self.model.encode(batch)
+            expert_eps = self.model.expert_noise(noisy, timesteps, conds)
 
         valid = torch.ones(actions.shape[:2], dtype=actions.dtype, device=actions.device)
         if self.config.do_mask_loss_for_padding and f"{ACTION}_is_pad" in batch:
@@ -134,6 +137,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
         losses = {
             name: _masked_mse(expert_eps[i], noise, valid * available[:, i, None])
             for i, name in enumerate(self.expert_names)
+            if not self.config.train_router_only
         }
         weights = self.model.router([c.detach() for c in conds], self._router_training_mask(available))
         composed = compose_noise(expert_eps.detach(), *weights, self.model.arm_masks)

@@ -109,3 +109,28 @@ def test_ema_schedule_and_update():
     d = 1 - 2**-0.75
     assert torch.allclose(ema_param, d * (param - 1.0) + (1 - d) * param, atol=1e-6)
     assert int(policy.ema_updates) == 2
+
+
+def test_router_only_training_leaves_every_expert_parameter_bitwise_unchanged():
+    torch.manual_seed(0)
+    policy = HemiDiffPolicy(tiny_config(train_router_only=True)).train()
+    before = {k: v.clone() for k, v in policy.model.experts.state_dict().items()}
+    optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=1e-2, weight_decay=0.1)
+    assert {id(p) for p in policy.get_optim_params()} == {id(p) for p in policy.model.router.parameters()}
+    for seed in range(2):
+        loss, info = policy.forward(random_batch(policy.config, seed=seed))
+        loss.backward()
+        optimizer.step()
+        optimizer.zero_grad()
+        policy.update()
+    assert set(info) >= {"loss_router"} and "loss_rgb" not in info
+    after = policy.model.experts.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+
+
+def test_train_experts_builds_only_the_named_experts():
+    config = tiny_config(train_experts=["tactile"])
+    policy = HemiDiffPolicy(config)
+    assert policy.expert_names == ["tactile"]
+    with pytest.raises(ValueError, match="unknown experts"):
+        HemiDiffPolicy(tiny_config(train_experts=["sonar"]))

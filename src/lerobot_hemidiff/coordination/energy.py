@@ -78,10 +78,10 @@ class CoordinationEnergy(nn.Module):
         self.kinematics = kinematics
         self.translation_weight, self.rotation_weight = float(translation_weight), float(rotation_weight)
         if action_min is None:
-            action_min = action_max = torch.full((kinematics.action_dim_min,), float("nan"))
+            action_min = action_max = torch.zeros(0)
         action_min = torch.as_tensor(action_min, dtype=torch.float32).flatten()
         action_max = torch.as_tensor(action_max, dtype=torch.float32).flatten()
-        if action_min.shape != action_max.shape or action_min.numel() < kinematics.action_dim_min:
+        if action_min.numel() and (action_min.shape != action_max.shape or action_min.numel() < kinematics.action_dim_min):
             raise ValueError(
                 f"action_min {tuple(action_min.shape)} and action_max {tuple(action_max.shape)} must be equal-length "
                 f"vectors of at least {kinematics.action_dim_min} dims"
@@ -91,7 +91,7 @@ class CoordinationEnergy(nn.Module):
 
     def unnormalize(self, actions: torch.Tensor) -> torch.Tensor:
         """Joint actions from min-max normalised ones in [-1, 1] (LeRobot's MIN_MAX inverse)."""
-        if torch.isnan(self.action_min).any():
+        if self.action_min.numel() == 0:
             raise RuntimeError(
                 "the coordination energy has no action range: build it with action_min/action_max "
                 "(dataset stats) or load a checkpoint that holds them"
@@ -105,7 +105,7 @@ class CoordinationEnergy(nn.Module):
     ) -> dict[str, torch.Tensor]:
         """Per-action ``energy`` (weighted), ``translation_error`` (m) and ``rotation_error`` (rad), each
         ``(...,)``, for normalised actions ``(..., D)`` and references ``(..., 3)``, ``(..., 3, 3)``."""
-        if actions.shape[-1] != self.action_min.numel():
+        if self.action_min.numel() and actions.shape[-1] != self.action_min.numel():
             raise ValueError(f"actions have {actions.shape[-1]} dims, the action range has {self.action_min.numel()}")
         relative = self.kinematics.relative_pose(self.unnormalize(actions.to(torch.float32)))
         translation_squared = (relative[..., :3, 3] - ref_translation).square().sum(-1)
@@ -118,3 +118,10 @@ class CoordinationEnergy(nn.Module):
         if chunk.ndim != 3:
             raise ValueError(f"expected a chunk (B, H, D), got shape {tuple(chunk.shape)}")
         return self.per_action(chunk, ref_translation, ref_rotation)["energy"].sum(-1)
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        for name in ("action_min", "action_max"):
+            saved = state_dict.get(prefix + name)
+            if saved is not None:
+                setattr(self, name, torch.empty(saved.shape, dtype=torch.float32, device=getattr(self, name).device))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)

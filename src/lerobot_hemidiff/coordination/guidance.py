@@ -53,10 +53,11 @@ class ChunkGuide:
     """``(B, H, 3)`` reference translation per action of the chunk."""
     ref_rotation: torch.Tensor
     """``(B, H, 3, 3)`` reference rotation per action of the chunk."""
-    alphas_cumprod: torch.Tensor
-    """The scheduler's ``alphas_cumprod`` (indexed by timestep)."""
-    guided_timesteps: frozenset[int]
-    """Timesteps at which guidance is applied."""
+    scheduler: object
+    """The diffusers scheduler (DDPM or DDIM) the sampler steps with; read at each call, so its
+    ``set_timesteps`` may come after the guide is made."""
+    last_k_steps: int | None
+    """Guide only the last ``k`` of the scheduler's timesteps; ``None`` guides all."""
     coordination_lambda: float
     """Guidance strength lambda."""
     grad_clip_norm: float | None
@@ -69,9 +70,15 @@ class ChunkGuide:
         with torch.no_grad():
             return self.energy_fn(sample, self.ref_translation, self.ref_rotation)
 
+    def is_guided(self, timestep: int) -> bool:
+        """Whether guidance applies at ``timestep`` (one of the scheduler's last ``k`` timesteps)."""
+        if self.last_k_steps is None:
+            return True
+        return timestep in {int(t) for t in self.scheduler.timesteps[-self.last_k_steps :]}
+
     def __call__(self, sample: torch.Tensor, eps: torch.Tensor, timestep: int | torch.Tensor) -> torch.Tensor:
         step = int(timestep)
-        if self.coordination_lambda == 0 or step not in self.guided_timesteps:
+        if self.coordination_lambda == 0 or not self.is_guided(step):
             return eps
         if sample.shape[:2] != self.ref_translation.shape[:2]:
             raise ValueError(
@@ -86,7 +93,7 @@ class ChunkGuide:
         if self.grad_clip_norm is not None:
             factor = (self.grad_clip_norm / grad_norm.clamp_min(1e-12)).clamp(max=1.0)
             grad = grad * factor.view(-1, *([1] * (grad.ndim - 1)))
-        scale = (1.0 - self.alphas_cumprod[step]).sqrt().item()
+        scale = float((1.0 - self.scheduler.alphas_cumprod[step]).sqrt())
         return eps + (self.coordination_lambda * scale * grad).to(eps.dtype)
 
 
@@ -160,15 +167,13 @@ class CoordinationGuidance(nn.Module):
         proprio: torch.Tensor | None = None,
         current_action_index: int = 0,
     ) -> ChunkGuide:
-        """The guide for one chunk, for a diffusers scheduler (DDPM or DDIM) whose ``set_timesteps`` has
-        been called; see :meth:`chunk_steps` for the other arguments."""
+        """The guide for one chunk, for a diffusers scheduler (DDPM or DDIM) with epsilon prediction; see
+        :meth:`chunk_steps` for the other arguments."""
         if scheduler.config.prediction_type != "epsilon":
             raise ValueError(
                 f"coordination guidance is defined for epsilon prediction; the scheduler predicts "
                 f"{scheduler.config.prediction_type!r}"
             )
-        timesteps = [int(t) for t in scheduler.timesteps]
-        guided = timesteps if self.last_k_steps is None else timesteps[-self.last_k_steps :]
         ref_translation, ref_rotation = self.reference.at_steps(
             self.chunk_steps(horizon, current_step, proprio, current_action_index)
         )
@@ -176,8 +181,8 @@ class CoordinationGuidance(nn.Module):
             energy_fn=self.energy,
             ref_translation=ref_translation,
             ref_rotation=ref_rotation,
-            alphas_cumprod=scheduler.alphas_cumprod.to(torch.float32),
-            guided_timesteps=frozenset(guided),
+            scheduler=scheduler,
+            last_k_steps=self.last_k_steps,
             coordination_lambda=self.coordination_lambda,
             grad_clip_norm=self.grad_clip_norm,
         )

@@ -57,7 +57,7 @@ def load_episodes(dataset: str | Path, action_key: str = "action", state_key: st
     Returns:
         ``(actions, states)``: lists in episode order, each episode's frames in ``frame_index`` order.
     """
-    root = Path(getattr(dataset, "root", dataset))
+    root = Path(dataset if isinstance(dataset, (str, Path)) else dataset.root)
     files = sorted((root / "data").glob("**/*.parquet"))
     if not files:
         raise FileNotFoundError(f"no parquet data files under {root / 'data'} (is {root} a LeRobot dataset root?)")

@@ -4,6 +4,8 @@ from dataclasses import dataclass, field
 
 from lerobot.teleoperators.config import TeleoperatorConfig
 
+from .safety import DEFAULT_MAX_START_DELTA, DEFAULT_RAMP_STEPS
+
 ARM_JOINT_NAMES = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
 """The six ViperX/ALOHA arm joints, base to wrist."""
 
@@ -40,9 +42,9 @@ class GelloArmConfig:
     """How far (rad) the arm may be from a calibration pose before calibration is refused."""
     smoothing_alpha: float = 0.7
     """Exponential smoothing weight of the newest reading, in (0, 1]; 1 disables smoothing."""
-    max_start_delta: float = 0.8
+    max_start_delta: float = DEFAULT_MAX_START_DELTA
     """Largest leader/follower joint difference (rad) at which teleoperation may start."""
-    ramp_steps: int = 10
+    ramp_steps: int = DEFAULT_RAMP_STEPS
     """Control steps over which the command blends from the follower's pose to the leader's after the check."""
 
     def __post_init__(self) -> None:

@@ -7,6 +7,12 @@ position from the follower's pose to the leader's over a few control steps.
 
 import numpy as np
 
+DEFAULT_MAX_START_DELTA = 0.8
+"""Largest leader/follower joint difference (rad) at which teleoperation may start (GELLO's bound)."""
+
+DEFAULT_RAMP_STEPS = 10
+"""Control steps over which the command blends from the follower's pose to the leader's."""
+
 
 class LeaderFollowerMismatchError(RuntimeError):
     """The leader is too far from the follower to start teleoperation safely."""
