@@ -103,7 +103,7 @@ def test_safety_check_refuses_large_mismatch_then_ramps(ports, tmp_path):
         put(ports, pose)
         follower = dict(zip(BIMANUAL_ACTION_NAMES, pose, strict=True))
         far = {**follower, "right_elbow.pos": follower["right_elbow.pos"] - 1.0}
-        with pytest.raises(LeaderFollowerMismatchError, match=r"elbow.pos off by \+1.00 rad"):
+        with pytest.raises(LeaderFollowerMismatchError, match=r"right arm: .* elbow.pos off by \+1.00 rad"):
             leader.send_feedback(far)
 
         near = {k: v - 0.4 for k, v in follower.items()}

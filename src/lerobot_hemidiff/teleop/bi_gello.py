@@ -15,7 +15,7 @@ from lerobot.utils.decorators import check_if_already_connected, check_if_not_co
 
 from .calibration import GelloCalibration
 from .config_bi_gello import ARM_JOINT_NAMES, ARM_MOTOR_NAMES, BiGelloConfig, GelloArmConfig, GelloConfig
-from .safety import StartRamp, check_alignment
+from .safety import LeaderFollowerMismatchError, StartRamp, check_alignment
 from .smoothing import ExponentialSmoother
 
 logger = logging.getLogger(__name__)
@@ -197,6 +197,12 @@ class BiGello(BimanualMixin, Teleoperator):
     @check_if_not_connected
     def send_feedback(self, feedback: dict[str, float]) -> None:
         """Start-up safety check of both arms against the follower's `left_*` / `right_*` positions."""
+        errors = []
         for side, arm in (("left", self.left_arm), ("right", self.right_arm)):
             prefix = f"{side}_"
-            arm.send_feedback({k.removeprefix(prefix): v for k, v in feedback.items() if k.startswith(prefix)})
+            try:
+                arm.send_feedback({k.removeprefix(prefix): v for k, v in feedback.items() if k.startswith(prefix)})
+            except LeaderFollowerMismatchError as error:
+                errors.append(f"{side} arm: {error}")
+        if errors:
+            raise LeaderFollowerMismatchError(" ".join(errors))

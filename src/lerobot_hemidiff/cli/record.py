@@ -1,0 +1,425 @@
+"""hemidiff-record: teleoperate a gym_bimanual task and record demonstrations as LeRobotDataset episodes.
+
+The leader is any joint-space LeRobot teleoperator whose action has the `bi_gello` keys (`--teleop.type=bi_gello`
+on hardware), or, without `--teleop`, a virtual GELLO (`lerobot_hemidiff.teleop.virtual_gello`) driven by the task's
+scripted expert or by a recorded (T, 14) trajectory (`--source=path.npy`), read through the same tick
+quantisation, smoothing, latency and noise as a physical leader. Every observation modality the env produces is
+written (through `lerobot_hemidiff.dataset_writer`).
+
+Controls (`--controls=keyboard`, single keys in the terminal): `s` start an episode, `e` end and save it,
+`r` re-record it (drop and start again), `d` discard it, `q` quit (an unsaved episode is dropped). An episode also
+ends, and is saved, when the env terminates or truncates. `--controls=auto` starts every episode at once and
+saves it when the env ends it (unsuccessful ones only with `--save_failed=true`).
+
+Crash safety: an episode is buffered in memory and committed all at once. The commit writes into a staging copy of
+the dataset (existing data and video files hard-linked, metadata copied) and swaps it in with two renames, with
+SIGINT held off; at start-up a leftover staging copy is deleted and an interrupted swap is rolled back. A crash,
+SIGKILL or Ctrl-C therefore never touches the episodes already saved. Running again on the same `--root` appends.
+"""
+
+import contextlib
+import copy
+import logging
+import os
+import select
+import shutil
+import signal
+import sys
+import tempfile
+import termios
+import time
+import tty
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import draccus
+import numpy as np
+from lerobot.teleoperators.config import TeleoperatorConfig
+
+from lerobot_hemidiff.teleop.config_bi_gello import BIMANUAL_ACTION_NAMES
+from lerobot_hemidiff.teleop.safety import DEFAULT_MAX_START_DELTA, DEFAULT_RAMP_STEPS, StartRamp, check_alignment
+from lerobot_hemidiff.teleop.virtual_gello import VirtualGello, VirtualGelloConfig
+
+logger = logging.getLogger(__name__)
+
+COMMANDS = ("start", "save", "rerecord", "discard", "quit")
+"""What the operator can ask for; `poll` returns one of these or None."""
+
+KEYS = {"s": "start", "e": "save", "r": "rerecord", "d": "discard", "q": "quit"}
+"""Terminal key -> command."""
+
+
+@dataclass
+class RecordConfig:
+    """hemidiff-record options (draccus: `--root=DIR --env_id=... --teleop.type=bi_gello ...`)."""
+
+    root: Path
+    """Dataset directory: created if absent, appended to if it holds a dataset."""
+    repo_id: str = "local/gym_bimanual_teleop"
+    """Dataset repo id written into its metadata (nothing is uploaded)."""
+    env_id: str = "gym_bimanual/LiftTray-v0"
+    """Gymnasium id of the task."""
+    num_episodes: int = 10
+    """Episodes to save in this session."""
+    max_steps: int | None = None
+    """Control steps per episode at most (default: the task's max_episode_steps)."""
+    difficulty: str = "easy"
+    """Task difficulty preset."""
+    modalities: list[str] = field(default_factory=lambda: ["rgb", "pointcloud", "tactile", "semantic"])
+    """Observation modalities to simulate and record (state is always recorded)."""
+    cameras: list[str] = field(default_factory=lambda: ["top", "left_wrist", "right_wrist"])
+    """Cameras to render (for rgb, point clouds and semantics)."""
+    image_size: list[int] = field(default_factory=lambda: [96, 128])
+    """Camera image height and width."""
+    num_points: int = 512
+    """Points per point cloud."""
+    seed: int = 0
+    """Seed of the first episode's reset; attempt k uses seed + k. Also seeds the scripted operator."""
+    task: str | None = None
+    """Language instruction stored with each frame (default: the env's task_description)."""
+    teleop: TeleoperatorConfig | None = None
+    """A real joint-space leader (e.g. `--teleop.type=bi_gello`); absent = the virtual GELLO below."""
+    source: str = "scripted"
+    """What drives the virtual GELLO: `scripted` (the task's expert) or a .npy file of (T, 14) joint targets."""
+    virtual: VirtualGelloConfig = field(default_factory=VirtualGelloConfig)
+    """Simulated leader settings (latency, noise, smoothing, safety)."""
+    controls: str = "keyboard"
+    """`keyboard` (keys in this terminal) or `auto` (start at once, save when the env ends the episode)."""
+    save_failed: bool = False
+    """With auto controls: also keep episodes whose final info has is_success False."""
+
+    def __post_init__(self) -> None:
+        if self.controls not in ("keyboard", "auto"):
+            raise ValueError(f"controls must be 'keyboard' or 'auto', got {self.controls!r}")
+        if self.num_episodes < 1:
+            raise ValueError(f"num_episodes must be >= 1, got {self.num_episodes}")
+        if self.teleop is None and self.source != "scripted" and not self.source.endswith(".npy"):
+            raise ValueError(f"source must be 'scripted' or a .npy file, got {self.source!r}")
+
+
+# ------------------------------------------------------------------------------------------------- controls
+class Controls(Protocol):
+    """Where start/stop/re-record/discard/quit commands come from."""
+
+    def poll(self, recording: bool) -> str | None:
+        """The next command (one of `COMMANDS`) or None; never blocks for long."""
+
+
+class KeyboardControls:
+    """Single key presses in the controlling terminal (cbreak mode while recording)."""
+
+    def __init__(self, stream=sys.stdin):
+        if not stream.isatty():
+            raise RuntimeError("keyboard controls need an interactive terminal; use --controls=auto otherwise")
+        self.stream = stream
+        self._saved = termios.tcgetattr(stream)
+        tty.setcbreak(stream)
+        print("Keys: s start, e end+save, r re-record, d discard, q quit", flush=True)
+
+    def poll(self, recording: bool) -> str | None:
+        ready, _, _ = select.select([self.stream], [], [], 0.0 if recording else 0.1)
+        return KEYS.get(self.stream.read(1).lower()) if ready else None
+
+    def close(self) -> None:
+        termios.tcsetattr(self.stream, termios.TCSADRAIN, self._saved)
+
+
+class AutoControls:
+    """Starts every episode immediately and never interrupts one."""
+
+    def poll(self, recording: bool) -> str | None:
+        return None if recording else "start"
+
+
+class ScriptedControls:
+    """Commands from a list, one per poll (None = no key); once exhausted: no key while recording, else quit."""
+
+    def __init__(self, commands: list[str | None]):
+        unknown = [c for c in commands if c is not None and c not in COMMANDS]
+        if unknown:
+            raise ValueError(f"unknown commands {unknown}; expected {COMMANDS}")
+        self.commands = list(commands)
+
+    def poll(self, recording: bool) -> str | None:
+        if self.commands:
+            return self.commands.pop(0)
+        return None if recording else "quit"
+
+
+# ------------------------------------------------------------------------------------------------- operators
+class ScriptedOperator:
+    """The virtual operator follows the task's scripted expert, closed loop on the observation."""
+
+    def __init__(self, env, rng: np.random.Generator):
+        from gym_bimanual.scripted import make_expert
+
+        self.expert = make_expert(env, rng)
+
+    def reset(self) -> None:
+        self.expert.reset()
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        return np.asarray(self.expert(obs), dtype=np.float64)
+
+
+class ReplayOperator:
+    """The virtual operator replays a recorded (T, 14) trajectory, holding its last pose once it runs out."""
+
+    def __init__(self, trajectory: np.ndarray):
+        trajectory = np.asarray(trajectory, dtype=np.float64)
+        if trajectory.ndim != 2 or trajectory.shape[1] != len(BIMANUAL_ACTION_NAMES) or len(trajectory) == 0:
+            raise ValueError(f"a replayed trajectory must be (T, {len(BIMANUAL_ACTION_NAMES)}), got {trajectory.shape}")
+        self.trajectory = trajectory
+        self.t = 0
+
+    def reset(self) -> None:
+        self.t = 0
+
+    def __call__(self, obs: dict) -> np.ndarray:
+        pose = self.trajectory[min(self.t, len(self.trajectory) - 1)]
+        self.t += 1
+        return pose
+
+
+# ------------------------------------------------------------------------------------------------- leader
+def leader_vector(action: dict[str, float]) -> np.ndarray:
+    """A teleoperator's action dict -> the env's (14,) action in the ALOHA order; names missing keys."""
+    missing = [k for k in BIMANUAL_ACTION_NAMES if k not in action]
+    if missing:
+        raise KeyError(f"the teleoperator's action lacks {missing}; hemidiff-record needs the bi_gello keys")
+    return np.array([action[k] for k in BIMANUAL_ACTION_NAMES], dtype=np.float64)
+
+
+def start_leader(teleop, follower: np.ndarray) -> StartRamp | None:
+    """Start-up safety check against the follower's pose; returns a ramp when the teleoperator has none of its own.
+
+    A teleoperator whose `send_feedback` takes the follower's positions (`bi_gello`) checks and ramps itself;
+    any other gets `check_alignment` and a `StartRamp` here. Raises `LeaderFollowerMismatchError`.
+    """
+    follower_dict = dict(zip(BIMANUAL_ACTION_NAMES, follower.tolist(), strict=True))
+    try:
+        teleop.send_feedback(follower_dict)
+        return None
+    except NotImplementedError:
+        leader = dict(zip(BIMANUAL_ACTION_NAMES, leader_vector(teleop.get_action()).tolist(), strict=True))
+        check_alignment(leader, follower_dict, DEFAULT_MAX_START_DELTA)
+        return StartRamp(follower, DEFAULT_RAMP_STEPS)
+
+
+# ------------------------------------------------------------------------------------------------- atomic commit
+def _staging_paths(root: Path) -> tuple[Path, Path]:
+    return root.with_name(f".{root.name}.staging"), root.with_name(f".{root.name}.previous")
+
+
+def recover_dataset(root: Path) -> None:
+    """Undo whatever an interrupted commit left: drop the staging copy, roll back a half-done swap."""
+    staging, previous = _staging_paths(root)
+    if previous.exists():
+        if root.exists():
+            shutil.rmtree(previous)  # the swap completed; only the clean-up was interrupted
+        else:
+            os.rename(previous, root)  # interrupted between the two renames: the old dataset is whole
+            logger.warning(f"Rolled back an interrupted save: {root} is as it was before it.")
+    if staging.exists():
+        shutil.rmtree(staging)
+
+
+def _clone(root: Path, staging: Path) -> None:
+    """Copy the dataset to `staging`, hard-linking episode data and videos (LeRobot never rewrites those files
+    when it appends: new episodes go to new files) and copying everything else (metadata is rewritten in place)."""
+
+    def link_or_copy(src: str, dst: str) -> None:
+        if Path(src).relative_to(root).parts[0] in ("data", "videos"):
+            os.link(src, dst)
+        else:
+            shutil.copy2(src, dst)
+
+    shutil.copytree(root, staging, copy_function=link_or_copy)
+
+
+@contextlib.contextmanager
+def _sigint_held() -> Iterator[None]:
+    """Defer Ctrl-C until the block ends (SIGKILL is handled by `recover_dataset`)."""
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def commit_episode(root: Path, write: Any) -> None:
+    """Run `write(staging_dir)` on a staging copy of the dataset at `root`, then swap it in.
+
+    `write` appends one episode to the (possibly new) dataset in the directory it is given and finalises it.
+    """
+    root = Path(root)
+    recover_dataset(root)
+    staging, previous = _staging_paths(root)
+    if root.exists():
+        _clone(root, staging)
+    write(staging)
+    with _sigint_held():
+        if root.exists():
+            os.rename(root, previous)
+            os.rename(staging, root)
+            shutil.rmtree(previous)
+        else:
+            os.rename(staging, root)
+
+
+# ------------------------------------------------------------------------------------------------- recording
+@dataclass
+class Episode:
+    """One recorded attempt: observations, the actions sent, and how it ended."""
+
+    frames: list[tuple[dict, np.ndarray]]
+    """(observation, action) pairs, the action being what was sent after that observation."""
+    outcome: str
+    """`save`, `rerecord`, `discard` or `quit`."""
+    success: bool
+    """The env's final `info["is_success"]`."""
+
+
+def run_episode(env, teleop, controls: Controls, seed: int, max_steps: int, operator=None, virtual=None, fps=None):
+    """Reset `env`, check the leader against the follower, then step it with the leader's actions until an end.
+
+    `operator`/`virtual` drive a virtual GELLO; `fps` paces the loop in real time (hardware), None runs free.
+    """
+    obs, info = env.reset(seed=seed)
+    follower = np.asarray(obs["agent_pos"], dtype=np.float64)
+    if virtual is not None:
+        operator.reset()
+        virtual.hold(follower, settle=True)  # the operator first matches the follower's pose, as a person would
+    ramp = start_leader(teleop, follower)
+    frames: list[tuple[dict, np.ndarray]] = []
+    for _ in range(max_steps):
+        tick = time.perf_counter()
+        command = controls.poll(recording=True)
+        if command in ("save", "rerecord", "discard", "quit"):
+            return Episode(frames, command, bool(info.get("is_success", False)))
+        if virtual is not None:
+            virtual.hold(operator(obs))
+        action = leader_vector(teleop.get_action())
+        if ramp is not None:
+            action = ramp(action)
+        frames.append((copy.deepcopy(obs), action.astype(np.float32)))  # envs may reuse their buffers
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+        if fps is not None:
+            time.sleep(max(0.0, 1.0 / fps - (time.perf_counter() - tick)))
+    return Episode(frames, "save", bool(info.get("is_success", False)))
+
+
+def _append_episode(directory: Path, cfg: RecordConfig, env, episode: Episode, task: str) -> None:
+    """Append `episode` to the dataset in `directory` (created when absent) and finalise it."""
+    from lerobot_hemidiff.dataset_writer import DemoWriter
+
+    writer = DemoWriter(directory, cfg.repo_id, env)
+    for obs, action in episode.frames:
+        writer.add_frame(obs, action, task)
+    writer.save_episode()
+    writer.finalize()
+
+
+def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
+    """Record until `cfg.num_episodes` episodes are saved or the operator quits; returns how many were saved."""
+    import gymnasium as gym
+
+    import gym_bimanual  # noqa: F401  (registers the tasks)
+
+    env = gym.make(
+        cfg.env_id,
+        modalities=tuple(cfg.modalities),
+        cameras=tuple(cfg.cameras),
+        image_size=tuple(cfg.image_size),
+        num_points=cfg.num_points,
+        difficulty=cfg.difficulty,
+    )
+    max_steps = cfg.max_steps or env.spec.max_episode_steps
+    task = cfg.task or env.unwrapped.task_description
+    if controls is None:
+        controls = KeyboardControls() if cfg.controls == "keyboard" else AutoControls()
+    recover_dataset(cfg.root)
+
+    calibration_dir = None
+    operator = virtual = None
+    if cfg.teleop is None:
+        calibration_dir = tempfile.TemporaryDirectory(prefix="virtual_gello_")
+        virtual = VirtualGello(cfg.virtual, Path(calibration_dir.name))
+        virtual.connect_and_calibrate()
+        teleop = virtual.teleop
+        operator = (
+            ScriptedOperator(env, np.random.default_rng(cfg.seed))
+            if cfg.source == "scripted"
+            else ReplayOperator(np.load(cfg.source))
+        )
+    else:
+        from lerobot.teleoperators.utils import make_teleoperator_from_config
+
+        teleop = make_teleoperator_from_config(cfg.teleop)
+        teleop.connect()
+    fps = None if virtual is not None else env.unwrapped.control_hz
+
+    saved = attempt = 0
+    try:
+        while saved < cfg.num_episodes:
+            command = controls.poll(recording=False)
+            if command == "quit":
+                break
+            if command != "start":
+                continue
+            while True:  # re-record loops back here
+                seed = cfg.seed + attempt
+                attempt += 1
+                print(f"Recording episode {saved} (seed {seed})...", flush=True)
+                episode = run_episode(env, teleop, controls, seed, max_steps, operator, virtual, fps)
+                if episode.outcome != "rerecord":
+                    break
+                print("Re-recording.", flush=True)
+            keep = episode.outcome == "save" and (cfg.controls != "auto" or episode.success or cfg.save_failed)
+            if keep and len(episode.frames) < 2:
+                print(f"Not saving a {len(episode.frames)}-frame episode (at least 2 frames are needed).", flush=True)
+                keep = False
+            if keep:
+                commit_episode(cfg.root, lambda d, e=episode: _append_episode(d, cfg, env, e, task))
+                saved += 1
+                print(f"Saved episode with {len(episode.frames)} frames ({saved}/{cfg.num_episodes}).", flush=True)
+            else:
+                print(f"Dropped the episode ({episode.outcome}, success={episode.success}).", flush=True)
+            if episode.outcome == "quit":
+                break
+    finally:
+        if teleop.is_connected:
+            teleop.disconnect()
+        if isinstance(controls, KeyboardControls):
+            controls.close()
+        if calibration_dir is not None:
+            calibration_dir.cleanup()
+        env.close()
+    return saved
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry point `hemidiff-record`."""
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    import lerobot_hemidiff.teleop  # noqa: F401  (registers bi_gello)
+
+    logging.basicConfig(level=logging.INFO)
+    register_third_party_plugins()
+    cfg = draccus.parse(RecordConfig, args=args)
+    try:
+        saved = record(cfg)
+    except KeyboardInterrupt:
+        recover_dataset(cfg.root)
+        print("Interrupted: episodes saved before this one are intact.", file=sys.stderr)
+        return 130
+    print(f"{saved} episode(s) saved to {cfg.root}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
