@@ -6,8 +6,9 @@
 2. Drop pixels at the far plane (nothing was hit) and pixels a caller excludes (e.g. an occlusion patch), then
    crop to the workspace box.
 3. Farthest-point sampling to ``num_points``. Exact FPS over all ~30k fused pixels costs O(N * M); the candidates
-   are first thinned by a uniform stride to at most ``FPS_CANDIDATES_PER_POINT * num_points`` points (the pixel
-   grid is already uniform per camera, so this keeps the spatial coverage) and FPS then runs exactly on those.
+   are first thinned on a voxel grid (one point per occupied voxel, the voxel edge grown until at most
+   ``FPS_CANDIDATES_PER_POINT * num_points`` voxels are occupied): this evens out the density differences between
+   near and far surfaces and never drops an isolated point's region, and FPS then runs exactly on the survivors.
    The first sample is the candidate farthest from the candidates' centroid, so the result is deterministic.
    With fewer candidates than ``num_points`` every candidate is kept and the list is padded by repeating them;
    with none at all the cloud is all zeros.
@@ -50,17 +51,35 @@ def in_box(xyz: np.ndarray, box: tuple[tuple[float, float, float], tuple[float, 
     return np.all((xyz >= low) & (xyz <= high), axis=1)
 
 
+def voxel_thin(xyz: np.ndarray, limit: int) -> np.ndarray:
+    """Sorted indices of one point (the first) per occupied voxel, at most ``limit`` of them.
+
+    The voxel edge starts at ``sqrt(area / limit)`` (``area``: the product of the two largest extents, as for
+    points on surfaces) and grows until no more than ``limit`` voxels are occupied (a stride thins any excess left
+    after four rounds)."""
+    if len(xyz) <= limit:
+        return np.arange(len(xyz))
+    origin = xyz.min(axis=0)
+    extent = np.sort(np.ptp(xyz, axis=0))[::-1]
+    size = max(float(np.sqrt(extent[0] * extent[1] / limit)), 1e-4)
+    for _ in range(4):
+        keys = np.floor((xyz - origin) / size).astype(np.int64)
+        flat = np.ravel_multi_index(keys.T, keys.max(axis=0) + 1)
+        first = np.sort(np.unique(flat, return_index=True)[1])
+        if len(first) <= limit:
+            return first
+        size *= 1.1 * np.sqrt(len(first) / limit)
+    return first[np.linspace(0, len(first) - 1, limit).astype(np.int64)]
+
+
 def farthest_point_sample(xyz: np.ndarray, num_points: int) -> np.ndarray:
-    """Indices (num_points,) into ``xyz`` (M, 3) chosen by stride-thinned farthest-point sampling (module doc)."""
+    """Indices (num_points,) into ``xyz`` (M, 3) chosen by voxel-thinned farthest-point sampling (module doc)."""
     count = len(xyz)
     if num_points <= 0:
         raise ValueError(f"num_points must be positive, got {num_points}")
     if count == 0:
         raise ValueError("cannot sample from an empty point set")
-    candidates = np.arange(count)
-    limit = FPS_CANDIDATES_PER_POINT * num_points
-    if count > limit:
-        candidates = np.linspace(0, count - 1, limit).astype(np.int64)
+    candidates = voxel_thin(xyz, FPS_CANDIDATES_PER_POINT * num_points)
     pts = xyz[candidates].astype(np.float32)
     if len(pts) <= num_points:
         return candidates[np.resize(np.arange(len(pts)), num_points)]
