@@ -9,15 +9,18 @@ import numpy as np
 from gym_bimanual.scripted.core import PhaseExpert
 from gym_bimanual.scripted.handover import handover_phases
 from gym_bimanual.scripted.lift_tray import lift_tray_phases
+from gym_bimanual.scripted.occluded_retrieve import occluded_retrieve_phases
 from gym_bimanual.scripted.peg_in_hole import peg_in_hole_phases
 from gym_bimanual.tasks.handover import HandoverEnv
 from gym_bimanual.tasks.lift_tray import LiftTrayEnv
+from gym_bimanual.tasks.occluded_retrieve import OccludedRetrieveEnv
 from gym_bimanual.tasks.peg_in_hole import PegInHoleEnv
 
 EXPERT_PHASES = {
     LiftTrayEnv: lift_tray_phases,
     HandoverEnv: handover_phases,
     PegInHoleEnv: peg_in_hole_phases,
+    OccludedRetrieveEnv: occluded_retrieve_phases,
 }
 """Task env class -> function ``(rng) -> list[Phase]`` building one demonstration's phases."""
 

@@ -1,0 +1,170 @@
+"""OccludedRetrieve (occlusion): a cube sits under a hood-shaped occluder; the left arm lifts the occluder away by
+its handle, the right arm retrieves the cube.
+
+The occluder is a roof with two side walls and a back wall on the left (-x) side, open toward the right arm, with
+a handle post on its roof. At reset the cube is hidden from the ``top`` and ``left_wrist`` cameras (the roof and
+the back wall block them) and visible only through the open side, e.g. from ``right_wrist``. Positions of the
+occluder, the cube under it and the target disc are randomised.
+
+Stages: 1 the left arm holds the occluder lifted, 2 the right arm grasps the cube, 3 the cube has been
+retrieved: held by the right arm at least ``retrieve_height`` above the table (success without
+``place_on_target``, judged on the current state), 4 (with ``place_on_target``) the retrieved cube rests on the
+target, its centre within ``target_tolerance`` in xy.
+Success is the last stage held ``hold_steps`` control steps. Dropping an object off the table fails.
+
+Difficulty fields (:class:`OccludedRetrieveDifficulty`):
+
+| field | easy | medium | hard |
+|---|---|---|---|
+| ``place_on_target`` (adds stage 4) | False | True | True |
+| ``occluder_xy_range`` (m, half-range) | (0.02, 0.03) | (0.03, 0.05) | (0.04, 0.07) |
+| ``occluder_yaw_range_deg`` (half-range) | 5 | 10 | 20 |
+| ``cube_offset_range`` (m, half-range under the roof) | 0.01 | 0.02 | 0.03 |
+| ``retrieve_height`` (m) | 0.08 | 0.1 | 0.12 |
+| ``target_tolerance`` (m) | 0.05 | 0.04 | 0.025 |
+| ``hold_steps`` | 3 | 3 | 5 |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from gym_bimanual.base_env import FALL_HEIGHT, BimanualEnv, TaskStatus
+from gym_bimanual.geometry import quat_from_yaw, quat_to_mat
+
+CUBE_BODY, OCCLUDER_BODY = "cube", "occluder"
+CUBE_HALF = 0.018
+"""Half edge (m) of the cube."""
+HOOD_HALF = (0.075, 0.07, 0.05)
+"""Outer half sizes (m) of the occluder's hood (x, y, height)."""
+HOOD_WALL = 0.005
+"""Wall and roof thickness (m) of the hood."""
+HANDLE_HALF = (0.012, 0.015, 0.03)
+"""Half sizes (m) of the handle post on the roof."""
+OCCLUDER_CENTRE = (-0.04, 0.0)
+"""Mean spawn position (m) of the occluder (and the cube under it)."""
+TARGET_CENTRE = (0.22, 0.08)
+"""Mean position (m) of the target disc."""
+TARGET_RADIUS = 0.05
+LIFTED = 0.04
+"""Height (m) above rest at which the occluder counts as lifted."""
+
+
+@dataclass(frozen=True)
+class OccludedRetrieveDifficulty:
+    """Stages, randomisation ranges and tolerances of OccludedRetrieve."""
+
+    place_on_target: bool = False
+    """Whether success needs the cube placed on the target (stage 4) rather than just retrieved."""
+    occluder_xy_range: tuple[float, float] = (0.02, 0.03)
+    """Half-range (m) of the occluder's x and y around ``OCCLUDER_CENTRE``."""
+    occluder_yaw_range_deg: float = 5.0
+    """Half-range (degrees) of the occluder's yaw."""
+    cube_offset_range: float = 0.01
+    """Half-range (m) of the cube's x and y offset from the centre of the hood."""
+    retrieve_height: float = 0.08
+    """Height (m) of the cube's bottom above the table that counts as retrieved."""
+    target_tolerance: float = 0.05
+    """Largest xy distance (m) of the cube from the target centre that counts as placed."""
+    hold_steps: int = 3
+    """Consecutive control steps the success condition must hold."""
+
+
+class OccludedRetrieveEnv(BimanualEnv):
+    """Left arm lifts the occluder away, right arm retrieves the hidden cube."""
+
+    task_description = "Lift the occluder away with the left arm and retrieve the hidden cube with the right arm."
+    difficulty_presets = {
+        "easy": OccludedRetrieveDifficulty(),
+        "medium": OccludedRetrieveDifficulty(True, (0.03, 0.05), 10.0, 0.02, 0.1, 0.04, 3),
+        "hard": OccludedRetrieveDifficulty(True, (0.04, 0.07), 20.0, 0.03, 0.12, 0.025, 5),
+    }
+
+    @property
+    def num_stages(self) -> int:
+        return 4 if self.difficulty.place_on_target else 3
+
+    def _add_objects(self, spec: mujoco.MjSpec) -> None:
+        box = mujoco.mjtGeom.mjGEOM_BOX
+        friction = [1.0, 0.005, 0.0001]
+        cube = spec.worldbody.add_body(name=CUBE_BODY)
+        cube.add_freejoint(name="cube/free")
+        cube.add_geom(name="cube/geom", type=box, size=[CUBE_HALF] * 3, mass=0.05, rgba=[0.9, 0.1, 0.6, 1],
+                      condim=4, friction=friction)
+        hood = spec.worldbody.add_body(name=OCCLUDER_BODY)
+        hood.add_freejoint(name="occluder/free")
+        hx, hy, hz, w = *HOOD_HALF, HOOD_WALL
+        parts = (
+            ("roof", (hx, hy, w), (0, 0, hz - w)),
+            ("side_pos", (hx, w, hz - w), (0, hy - w, -w)),
+            ("side_neg", (hx, w, hz - w), (0, -hy + w, -w)),
+            ("back", (w, hy - 2 * w, hz - w), (-hx + w, 0, -w)),
+            ("handle", HANDLE_HALF, (0, 0, hz + HANDLE_HALF[2])),
+        )
+        for name, size, pos in parts:
+            hood.add_geom(name=f"occluder/{name}", type=box, size=size, pos=pos, mass=0.04,
+                          rgba=[0.45, 0.45, 0.5, 1] if name != "handle" else [0.9, 0.6, 0.1, 1],
+                          condim=4, friction=friction)
+        target = spec.worldbody.add_body(name="target", mocap=True)
+        target.add_geom(name="target/disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[TARGET_RADIUS, 0.0005, 0],
+                        contype=0, conaffinity=0, rgba=[0.2, 0.8, 0.3, 1])
+
+    def _reset_objects(self, rng: np.random.Generator) -> None:
+        d = self.difficulty
+        xy = np.asarray(OCCLUDER_CENTRE) + rng.uniform(-1, 1, 2) * np.asarray(d.occluder_xy_range)
+        yaw = np.deg2rad(rng.uniform(-d.occluder_yaw_range_deg, d.occluder_yaw_range_deg))
+        adr = self.model.joint("occluder/free").qposadr[0]
+        self.data.qpos[adr : adr + 7] = [xy[0], xy[1], HOOD_HALF[2], *quat_from_yaw(yaw)]
+        offset = quat_to_mat(quat_from_yaw(yaw))[:2, :2] @ (rng.uniform(-1, 1, 2) * d.cube_offset_range)
+        cube_yaw = yaw + np.deg2rad(rng.uniform(-10.0, 10.0))
+        adr = self.model.joint("cube/free").qposadr[0]
+        self.data.qpos[adr : adr + 7] = [xy[0] + offset[0], xy[1] + offset[1], CUBE_HALF, *quat_from_yaw(cube_yaw)]
+        target_xy = np.asarray(TARGET_CENTRE) + rng.uniform(-1, 1, 2) * np.array([0.03, 0.04])
+        self.data.mocap_pos[self.model.body("target").mocapid[0]] = [target_xy[0], target_xy[1], 0.0005]
+        self._geoms = {b: self._body_geoms(b) for b in (CUBE_BODY, OCCLUDER_BODY)}
+        self._retrieved = False
+
+    def privileged_state(self) -> dict[str, np.ndarray]:
+        """``cube_pose``, ``occluder_pose`` (7 each: xyz + wxyz quaternion), the world position of the
+        occluder's ``handle`` centre and ``target_pos`` (3, on the table surface)."""
+        return {
+            "cube_pose": self.body_pose(CUBE_BODY),
+            "occluder_pose": self.body_pose(OCCLUDER_BODY),
+            "handle": self.data.geom("occluder/handle").xpos.copy(),
+            "target_pos": self.data.body("target").xpos.copy(),
+        }
+
+    def _evaluate(self) -> TaskStatus:
+        d = self.difficulty
+        cube = self.body_pose(CUBE_BODY)
+        occluder_lifted = self.data.body(OCCLUDER_BODY).xpos[2] - HOOD_HALF[2] > LIFTED
+        occluder_held = occluder_lifted and self._arm_grasps("left", self._geoms[OCCLUDER_BODY])
+        cube_grasped = self._arm_grasps("right", self._geoms[CUBE_BODY])
+        height = cube[2] - CUBE_HALF
+        target_error = float(np.linalg.norm(cube[:2] - self.data.body("target").xpos[:2]))
+        retrieved_now = cube_grasped and height >= d.retrieve_height
+        self._retrieved |= retrieved_now
+        placed = self._retrieved and target_error <= d.target_tolerance and height < 0.005
+        if d.place_on_target and placed:
+            stage, progress = 4, 0.0
+        elif self._retrieved:
+            stage, progress = 3, float(np.exp(-5.0 * target_error))
+        elif cube_grasped:
+            stage, progress = 2, float(np.clip(height / d.retrieve_height, 0.0, 1.0))
+        elif occluder_held:
+            reach = np.linalg.norm(self.tcp_pose("right")[:3, 3] - cube[:3])
+            stage, progress = 1, float(np.exp(-5.0 * reach))
+        else:
+            reach = np.linalg.norm(self.tcp_pose("left")[:3, 3] - self.data.geom("occluder/handle").xpos)
+            stage, progress = 0, float(np.exp(-5.0 * reach))
+        fell = min(self.data.body(b).xpos[2] for b in (CUBE_BODY, OCCLUDER_BODY)) < FALL_HEIGHT
+        return TaskStatus(
+            stage=stage,
+            success=placed if d.place_on_target else retrieved_now,
+            progress=progress,
+            failed=bool(fell),
+            extra={"target_error": target_error, "cube_height": float(height)},
+        )
