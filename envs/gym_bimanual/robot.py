@@ -69,7 +69,7 @@ FLOOR_Z = -0.75
 
 FINGER_CTRL_RANGE = (0.002, 0.037)
 """Finger slide position (m) for gripper 0 (closed) and 1 (open)."""
-HOME_QPOS = np.array([0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 1.0] * 2)
+HOME_QPOS = np.array([0.0, -0.96, 1.16, 0.0, 0.5, 0.0, 1.0] * 2)
 """A neutral 14-D pose (arms raised, grippers open) used to reset the robot."""
 
 ACTION_DIM = 14

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gym_bimanual.scripted.core import PhaseExpert
+from gym_bimanual.scripted.core import PhaseExpert, Rollout, rollout
 from gym_bimanual.scripted.handover import handover_phases
 from gym_bimanual.scripted.lift_tray import lift_tray_phases
 from gym_bimanual.scripted.occluded_retrieve import occluded_retrieve_phases
@@ -15,6 +15,8 @@ from gym_bimanual.tasks.handover import HandoverEnv
 from gym_bimanual.tasks.lift_tray import LiftTrayEnv
 from gym_bimanual.tasks.occluded_retrieve import OccludedRetrieveEnv
 from gym_bimanual.tasks.peg_in_hole import PegInHoleEnv
+
+__all__ = ["EXPERT_PHASES", "PhaseExpert", "Rollout", "make_expert", "rollout"]
 
 EXPERT_PHASES = {
     LiftTrayEnv: lift_tray_phases,

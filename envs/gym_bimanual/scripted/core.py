@@ -219,3 +219,29 @@ class PhaseExpert:
         action = self._q_cmd.copy()
         action[list(robot.GRIPPER_INDICES)] = self._grip
         return action.astype(np.float32)
+
+
+@dataclass
+class Rollout:
+    """Outcome of one scripted episode."""
+
+    success: bool
+    """``info["is_success"]`` at the end of the episode."""
+    steps: int
+    """Control steps taken."""
+    stage: int
+    """Stages reached."""
+    final_phase: str
+    """The expert's phase when the episode ended."""
+
+
+def rollout(env, expert, seed: int) -> Rollout:
+    """Run ``expert`` on ``env`` (a registered, time-limited env) from ``env.reset(seed=seed)`` to the episode end."""
+    expert.reset()
+    obs, info = env.reset(seed=seed)
+    steps = 0
+    while True:
+        obs, _, terminated, truncated, info = env.step(expert(obs))
+        steps += 1
+        if terminated or truncated:
+            return Rollout(bool(info["is_success"]), steps, int(info["stage"]), expert.phase)
