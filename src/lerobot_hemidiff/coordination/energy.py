@@ -60,6 +60,10 @@ class CoordinationEnergy(nn.Module):
             leaves them unset until a checkpoint is loaded (using the energy before that raises).
         translation_weight: ``w_t``, per squared metre of relative-translation error.
         rotation_weight: ``w_r``, per squared radian of relative-rotation error.
+
+    The default weights read E as a Gaussian negative log-likelihood ``x^2 / (2 sigma^2)`` with
+    ``sigma`` ~2.2 cm and ~0.1 rad, so that ``lambda = 1`` is plain posterior (classifier-style) guidance
+    at a tolerance typical of a coordinated carry or handover.
     """
 
     def __init__(
@@ -67,8 +71,8 @@ class CoordinationEnergy(nn.Module):
         kinematics: BimanualKinematics,
         action_min: torch.Tensor | None,
         action_max: torch.Tensor | None,
-        translation_weight: float = 1.0,
-        rotation_weight: float = 1.0,
+        translation_weight: float = 1000.0,
+        rotation_weight: float = 50.0,
     ):
         super().__init__()
         if translation_weight < 0 or rotation_weight < 0:

@@ -116,7 +116,7 @@ class CoordinationGuidance(nn.Module):
         energy: CoordinationEnergy,
         reference: DemonstrationReference,
         coordination_lambda: float = 1.0,
-        grad_clip_norm: float | None = None,
+        grad_clip_norm: float | None = 100.0,
         last_k_steps: int | None = None,
         mode: str = "time",
     ):
