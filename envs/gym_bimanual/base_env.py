@@ -28,6 +28,7 @@ import mujoco
 import numpy as np
 
 from gym_bimanual import robot
+from gym_bimanual.perturbations import Perturbations
 
 try:  # the sensors package is optional: state-only environments work without it
     from gym_bimanual.sensors import SensorConfig, SensorSuite
@@ -85,6 +86,8 @@ class BimanualEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     task_description: str = ""
     num_stages: int = 1
+    main_body: str = ""
+    """The task's main object (the default body of the ``push`` perturbation)."""
     difficulty_presets: dict[str, Any] = {}
 
     def __init__(
@@ -107,7 +110,7 @@ class BimanualEnv(gym.Env):
         self.control_hz = float(control_hz)
         self.modalities = tuple(modalities)
         self.cameras = tuple(cameras)
-        self._perturbation_config = perturbations
+        self.image_size = tuple(image_size)
 
         spec = robot.build_scene()
         self._add_objects(spec)
@@ -120,7 +123,7 @@ class BimanualEnv(gym.Env):
                 )
             self._sensor_config = SensorConfig(
                 cameras=self.cameras,
-                image_size=tuple(image_size),
+                image_size=self.image_size,
                 modalities=self.modalities,
                 num_points=num_points,
                 workspace_box=WORKSPACE_BOX,
@@ -150,8 +153,10 @@ class BimanualEnv(gym.Env):
             spaces.update(self.sensors.observation_space())
         self.observation_space = gym.spaces.Dict(spaces)
 
-        self._target = robot.HOME_QPOS.copy()
         self._perturbations = None
+        if perturbations:
+            self._perturbations = Perturbations(perturbations, None, default_push_body=self.main_body)
+        self._target = robot.HOME_QPOS.copy()
         self._step_count = 0
         self._stage = 0
         self._success_streak = 0
@@ -255,7 +260,8 @@ class BimanualEnv(gym.Env):
             ).astype(np.float32)
         }
         if self.sensors is not None:
-            obs.update(self.sensors.observe(self.model, self.data))
+            excluded = self._perturbations.excluded_pixels(self.image_size) if self._perturbations else None
+            obs.update(self.sensors.observe(self.model, self.data, excluded_pixels=excluded))
         if self._perturbations is not None:
             obs = self._perturbations.on_observation(obs)
         return obs
@@ -267,12 +273,8 @@ class BimanualEnv(gym.Env):
         self._set_joint_positions(self.data, self._target)
         self._set_ctrl(self._target)
         self._reset_objects(self.np_random)
-        self._perturbations = None
-        if self._perturbation_config:
-            from gym_bimanual.perturbations import Perturbations
-
-            self._perturbations = Perturbations(self._perturbation_config, self.np_random)
-            self._perturbations.on_reset(self.model, self.data)
+        if self._perturbations is not None:
+            self._perturbations.on_reset(self.model, self.data, self.np_random)
         mujoco.mj_forward(self.model, self.data)
         for _ in range(SETTLE_STEPS):
             mujoco.mj_step(self.model, self.data)

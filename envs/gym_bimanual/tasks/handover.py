@@ -65,6 +65,7 @@ class HandoverDifficulty:
 class HandoverEnv(BimanualEnv):
     """Left arm picks the bar, hands it to the right arm, which (from medium on) places it on the target."""
 
+    main_body = BAR_BODY
     task_description = "Pick up the bar with the left arm, hand it to the right arm and place it on the target."
     difficulty_presets = {
         "easy": HandoverDifficulty(),

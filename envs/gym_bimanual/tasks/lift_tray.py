@@ -58,6 +58,7 @@ class LiftTrayDifficulty:
 class LiftTrayEnv(BimanualEnv):
     """Both arms lift a tray by its two handles and keep it level."""
 
+    main_body = TRAY_BODY
     task_description = "Grasp both handles of the tray and lift it together, keeping it level."
     num_stages = 3
     difficulty_presets = {

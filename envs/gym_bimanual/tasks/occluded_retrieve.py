@@ -76,6 +76,7 @@ class OccludedRetrieveDifficulty:
 class OccludedRetrieveEnv(BimanualEnv):
     """Left arm lifts the occluder away, right arm retrieves the hidden cube."""
 
+    main_body = CUBE_BODY
     task_description = "Lift the occluder away with the left arm and retrieve the hidden cube with the right arm."
     difficulty_presets = {
         "easy": OccludedRetrieveDifficulty(),

@@ -64,6 +64,7 @@ class PegInHoleDifficulty:
 class PegInHoleEnv(BimanualEnv):
     """Left arm holds the socket, right arm inserts the peg."""
 
+    main_body = PEG_BODY
     task_description = "Pick up the socket with the left arm and the peg with the right arm, and insert the peg."
     num_stages = 4
     difficulty_presets = {
