@@ -65,3 +65,17 @@ def rotation_about(axis, angle) -> torch.Tensor:
 
     axis = torch.nn.functional.normalize(torch.as_tensor(axis, dtype=torch.float32), dim=-1)
     return axis_and_angle_to_matrix_33(axis, torch.as_tensor(angle, dtype=torch.float32).expand(axis.shape[:-1]))
+
+
+def write_lerobot_dataset(root, actions, states):
+    """A LeRobot (v3) dataset at ``root`` with float32 ``action`` and ``observation.state`` per episode."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    features = {key: {"dtype": "float32", "shape": (14,), "names": None} for key in ("action", "observation.state")}
+    dataset = LeRobotDataset.create("local/coordination_test", fps=10, features=features, root=root, use_videos=False)
+    for episode_actions, episode_states in zip(actions, states):
+        for a, s in zip(episode_actions, episode_states):
+            dataset.add_frame({"action": a, "observation.state": s, "task": "test"})
+        dataset.save_episode()
+    dataset.finalize()
+    return dataset

@@ -6,7 +6,14 @@ import torch
 from diffusers import DDIMScheduler, DDPMScheduler
 
 from gym_bimanual.robot import HOME_QPOS
-from lerobot_hemidiff.coordination import CoordinationEnergy, CoordinationGuidance, DemonstrationReference
+from coordination_helpers import write_lerobot_dataset
+
+from lerobot_hemidiff.coordination import (
+    CoordinationEnergy,
+    CoordinationGuidance,
+    DemonstrationReference,
+    RobotDescriptionMismatchError,
+)
 
 HORIZON, BATCH = 8, 4
 
@@ -151,3 +158,29 @@ def test_bad_guidance_settings_are_named(robot_kinematics, demonstrations):
     guide = guidance.chunk_guide(_scheduler(), HORIZON, current_step=torch.zeros(2))
     with pytest.raises(ValueError, match="does not match the guide's chunk"):
         guide(torch.zeros(BATCH, HORIZON, 14), torch.zeros(BATCH, HORIZON, 14), 3)
+
+
+def test_build_from_a_dataset_and_reload_from_its_state_dict(tmp_path, demonstrations, cartesian_kinematics):
+    write_lerobot_dataset(tmp_path / "ds", demonstrations, demonstrations)
+    stacked = np.concatenate(demonstrations)
+    stats = {"min": stacked.min(0), "max": stacked.max(0)}
+    trained = CoordinationGuidance.build(dataset=tmp_path / "ds", action_stats=stats, state_stats=stats, mode="proprio")
+    assert len(trained.reference) == 30
+    # proprio mode on normalised states: the demos' mean normalised state at step 12 matches step 12
+    low, high = torch.from_numpy(stats["min"]), torch.from_numpy(stats["max"])
+    normalised = (2 * (torch.from_numpy(np.stack(demonstrations)[:, 12]) - low) / (high - low) - 1).mean(0)
+    assert int(trained.reference.match_phase(normalised[None])[0]) == 12
+
+    loaded = CoordinationGuidance.build(mode="proprio")  # the from_pretrained path: no dataset, no stats
+    loaded.load_state_dict(trained.state_dict())
+    for key, value in trained.state_dict().items():
+        assert torch.equal(loaded.state_dict()[key], value), key
+    scheduler = _scheduler()
+    x = _noise()
+    a = trained.chunk_guide(scheduler, HORIZON, proprio=normalised.expand(BATCH, 14)).energy(x)
+    b = loaded.chunk_guide(scheduler, HORIZON, proprio=normalised.expand(BATCH, 14)).energy(x)
+    assert torch.equal(a, b)
+
+    other = CoordinationGuidance(CoordinationEnergy(cartesian_kinematics, None, None), DemonstrationReference())
+    with pytest.raises(RobotDescriptionMismatchError, match="point `robot_description` at the robot"):
+        other.load_state_dict(trained.state_dict())

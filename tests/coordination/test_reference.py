@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 import torch
-from coordination_helpers import cartesian_joints, pose, random_joints, rotation_about
+from coordination_helpers import cartesian_joints, pose, random_joints, rotation_about, write_lerobot_dataset
 
 from lerobot_hemidiff.coordination import DemonstrationReference, load_episodes, mean_rotation, sliding_window_mean
 
@@ -121,21 +121,10 @@ def test_bad_episodes_are_named(robot_kinematics):
 
 def test_load_episodes_reads_a_lerobot_dataset(tmp_path):
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    features = {
-        key: {"dtype": "float32", "shape": (14,), "names": None} for key in ("action", "observation.state")
-    }
-    dataset = LeRobotDataset.create("local/coordination_test", fps=10, features=features, root=tmp_path / "ds", use_videos=False)
     rng = np.random.default_rng(0)
-    written = []
-    for length in (4, 6, 5):
-        actions = rng.normal(size=(length, 14)).astype(np.float32)
-        for a in actions:
-            dataset.add_frame({"action": a, "observation.state": a + 1, "task": "test"})
-        dataset.save_episode()
-        written.append(actions)
-    dataset.finalize()
+    written = [rng.normal(size=(length, 14)).astype(np.float32) for length in (4, 6, 5)]
+    write_lerobot_dataset(tmp_path / "ds", written, [a + 1 for a in written])
     for source in (tmp_path / "ds", LeRobotDatasetMetadata("local/coordination_test", root=tmp_path / "ds")):
         actions, states = load_episodes(source)
         assert [len(a) for a in actions] == [4, 6, 5]

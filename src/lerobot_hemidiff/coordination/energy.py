@@ -22,6 +22,21 @@ _MIN_SIN_SQUARED = 1e-12
 """Floor on sin(theta)^2 inside the square root, keeping the angle's gradient finite at zero error."""
 
 
+def _min_max_span(low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    span = high - low
+    return torch.where(span == 0, torch.full_like(span, 1e-8), span)
+
+
+def min_max_normalize(values: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """LeRobot's MIN_MAX normalisation to [-1, 1] (a constant dimension maps to -1)."""
+    return 2.0 * (values - low) / _min_max_span(low, high) - 1.0
+
+
+def min_max_unnormalize(values: torch.Tensor, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+    """Inverse of :func:`min_max_normalize`: ``(x + 1) / 2 * (high - low) + low``."""
+    return (values + 1.0) / 2.0 * _min_max_span(low, high) + low
+
+
 def rotation_angle(rotation: torch.Tensor) -> torch.Tensor:
     """Geodesic angle (radians, in [0, pi]) of rotation matrices ``(..., 3, 3)``.
 
@@ -100,9 +115,7 @@ class CoordinationEnergy(nn.Module):
                 "the coordination energy has no action range: build it with action_min/action_max "
                 "(dataset stats) or load a checkpoint that holds them"
             )
-        span = self.action_max - self.action_min
-        span = torch.where(span == 0, torch.full_like(span, 1e-8), span)
-        return (actions + 1.0) / 2.0 * span + self.action_min
+        return min_max_unnormalize(actions, self.action_min, self.action_max)
 
     def per_action(
         self, actions: torch.Tensor, ref_translation: torch.Tensor, ref_rotation: torch.Tensor

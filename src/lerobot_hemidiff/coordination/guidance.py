@@ -17,12 +17,14 @@ taken w.r.t. a detached copy of the sample, never through the denoising networks
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import torch
 from torch import nn
 
-from .energy import CoordinationEnergy
-from .reference import DemonstrationReference
+from .energy import CoordinationEnergy, min_max_normalize
+from .kinematics import DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM, ArmChain, BimanualKinematics, load_robot_description
+from .reference import DemonstrationReference, load_episodes
 
 COORDINATION_MODES = ("time", "proprio")
 
@@ -133,6 +135,49 @@ class CoordinationGuidance(nn.Module):
         self.coordination_lambda, self.grad_clip_norm = float(coordination_lambda), grad_clip_norm
         self.last_k_steps, self.mode = last_k_steps, mode
 
+    @classmethod
+    def build(
+        cls,
+        robot_description: str | Path | None = None,
+        left: ArmChain = DEFAULT_LEFT_ARM,
+        right: ArmChain = DEFAULT_RIGHT_ARM,
+        weights: tuple[float, float] = (1000.0, 50.0),
+        coordination_lambda: float = 1.0,
+        grad_clip_norm: float | None = 100.0,
+        last_k_steps: int | None = None,
+        mode: str = "time",
+        window: int = 5,
+        dataset=None,
+        action_stats: dict | None = None,
+        state_stats: dict | None = None,
+    ) -> CoordinationGuidance:
+        """Everything from configuration values, as a policy builds it.
+
+        Args:
+            robot_description: MJCF/URDF path, or ``None`` for the packaged robot (:func:`load_robot_description`).
+            left, right: the arms' chains and action dims.
+            weights: ``(translation, rotation)`` energy weights.
+            coordination_lambda, grad_clip_norm, last_k_steps, mode: see the class.
+            window: the reference's sliding window ``W_ref`` (odd).
+            dataset: the training dataset (root path, ``LeRobotDatasetMetadata`` or ``LeRobotDataset``) the
+                reference is computed from; ``None`` leaves it empty, to be filled by a checkpoint.
+            action_stats: ``{"min", "max"}`` of ``action`` (the dataset stats); ``None``: from a checkpoint.
+            state_stats: ``{"min", "max"}`` of ``observation.state``; when given, the reference's mean
+                proprioception is stored min-max normalised, so ``proprio`` mode takes the normalised state
+                the policy sees; otherwise it takes the raw state.
+        """
+        kinematics = BimanualKinematics(load_robot_description(robot_description), left, right)
+        action_min, action_max = (None, None) if action_stats is None else (action_stats["min"], action_stats["max"])
+        energy = CoordinationEnergy(kinematics, action_min, action_max, *weights)
+        reference = DemonstrationReference()
+        if dataset is not None:
+            actions, states = load_episodes(dataset)
+            if state_stats is not None:
+                low, high = (torch.as_tensor(state_stats[k], dtype=torch.float32) for k in ("min", "max"))
+                states = [min_max_normalize(torch.as_tensor(s), low, high) for s in states]
+            reference = DemonstrationReference.from_episodes(kinematics, actions, states, window)
+        return cls(energy, reference, coordination_lambda, grad_clip_norm, last_k_steps, mode)
+
     def chunk_steps(
         self,
         horizon: int,
@@ -143,7 +188,8 @@ class CoordinationGuidance(nn.Module):
         """Episode step ``(B, H)`` of each action of the chunk.
 
         ``time`` mode takes ``current_step`` ``(B,)`` (steps since ``reset()``); ``proprio`` mode takes the
-        current (unnormalised) proprioception ``(B, D)`` and uses the matched demonstration step. Action
+        current proprioception ``(B, D)``, in the space the reference's states were given in (normalised when
+        built with ``state_stats``), and uses the matched demonstration step. Action
         ``h`` of the chunk gets ``step + h - current_action_index``, where ``current_action_index`` is the
         chunk index of the action taken at the current step (``n_obs_steps - 1`` in LeRobot's diffusion
         layout). Steps before 0 or past the demonstrations' end are clamped by the reference.
