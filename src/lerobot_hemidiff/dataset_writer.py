@@ -1,0 +1,224 @@
+"""Write ``gym_bimanual`` episodes into a local LeRobot v3 dataset, safely appendable across runs.
+
+How LeRobot 0.6.1 writes (``lerobot/datasets/dataset_writer.py``, ``dataset_metadata.py``): ``save_episode`` appends
+the frames to an open ``ParquetWriter`` (its footer is written only when the writer closes), buffers the episode's
+row of ``meta/episodes`` (flushed every 10 episodes or on close), and rewrites ``meta/info.json`` /
+``meta/stats.json`` at once. Only ``finalize()`` makes the files readable, so a run killed mid-way leaves
+``info.json`` counting episodes whose data cannot be read.
+
+This writer therefore runs one LeRobot write session per episode: the dataset is created empty
+(``LeRobotDataset.create``, images stored as PNG, no videos) when the writer first opens a new root, each
+episode's first ``add_frame`` opens a session with ``LeRobotDataset.resume``, ``save_episode`` saves and ``finalize()``s it (so every saved episode is complete on disk), and then
+commits a journal (``meta/hemidiff_journal.json``, written atomically) listing the dataset's files and a copy of
+``info.json``, ``stats.json`` and ``tasks.parquet``. Opening an existing root whose files differ from its journal
+(a run killed inside a save) rolls back to the journal: files it does not list are deleted and the three metadata
+files restored. Each saved or discarded episode can carry an ``info`` dict (e.g. the seed) kept in the journal, so
+a resumed run can skip what is already done.
+
+API: ``DemoDatasetWriter(root, features, fps, repo_id=..., robot_type=...)``, ``add_frame(frame)``,
+``save_episode(info)``, ``discard_episode(info)``, ``finalize()``; ``saved_info`` / ``discarded_info``; helpers
+``features_for(observation_space)`` and ``frame_from(obs, action, task)`` for the key mapping of
+``docs/interfaces.md``. Nothing is ever pushed to the Hub.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE, OBS_STR
+
+JOURNAL = "meta/hemidiff_journal.json"
+"""Journal path inside the dataset root."""
+SNAPSHOT_DIR = "meta/hemidiff_last_good"
+"""Copies of the metadata files as of the last committed episode."""
+SNAPSHOT_FILES = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
+EXTRA_OBSERVATIONS = ("pointcloud", "tactile", "semantic")
+JOINT_NAMES = [
+    f"{arm}_{joint}"
+    for arm in ("left", "right")
+    for joint in ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate", "gripper")
+]
+"""Names of the 14 state / action dimensions (ALOHA layout)."""
+
+
+def features_for(observation_space) -> dict[str, dict]:
+    """LeRobot feature spec for an env's ``gymnasium.spaces.Dict`` observation space (``docs/interfaces.md``)."""
+    spaces = observation_space.spaces
+    if "agent_pos" not in spaces:
+        raise ValueError(f"observation space has no 'agent_pos'; keys: {sorted(spaces)}")
+    dim = spaces["agent_pos"].shape[0]
+    names = JOINT_NAMES if dim == len(JOINT_NAMES) else None
+    features = {OBS_STATE: {"dtype": "float32", "shape": (dim,), "names": names}}
+    for cam, space in spaces.get("pixels", {}).items() if "pixels" in spaces else ():
+        features[f"{OBS_IMAGES}.{cam}"] = {"dtype": "image", "shape": space.shape, "names": ["height", "width", "channel"]}
+    for key in EXTRA_OBSERVATIONS:
+        if key in spaces:
+            features[f"{OBS_STR}.{key}"] = {"dtype": "float32", "shape": spaces[key].shape, "names": None}
+    features[ACTION] = {"dtype": "float32", "shape": (dim,), "names": names}
+    return features
+
+
+def frame_from(obs: dict, action: np.ndarray, task: str) -> dict[str, Any]:
+    """One LeRobot frame (dataset keys) from a gym observation and the action taken from it."""
+    frame: dict[str, Any] = {OBS_STATE: np.asarray(obs["agent_pos"], dtype=np.float32)}
+    for cam, image in obs.get("pixels", {}).items():
+        frame[f"{OBS_IMAGES}.{cam}"] = image
+    for key in EXTRA_OBSERVATIONS:
+        if key in obs:
+            frame[f"{OBS_STR}.{key}"] = np.asarray(obs[key], dtype=np.float32)
+    frame[ACTION] = np.asarray(action, dtype=np.float32)
+    frame["task"] = task
+    return frame
+
+
+def _comparable(features: dict) -> dict:
+    return {k: {"dtype": v["dtype"], "shape": list(v["shape"])} for k, v in features.items()}
+
+
+class DemoDatasetWriter:
+    """Appends episodes to the LeRobot dataset at ``root`` (created on the first saved episode)."""
+
+    def __init__(
+        self,
+        root: str | Path,
+        features: dict[str, dict],
+        fps: int,
+        repo_id: str = "local/hemidiff_demos",
+        robot_type: str = "bimanual_vx300s",
+    ):
+        self.root = Path(root)
+        self.features = features
+        self.fps = int(fps)
+        self.repo_id = repo_id
+        self.robot_type = robot_type
+        self._dataset = None
+        self._journal = {"total_episodes": 0, "files": [], "saved": [], "discarded": []}
+        if (self.root / "meta" / "info.json").exists():
+            self._open_existing()
+        elif self.root.exists() and any(self.root.iterdir()):
+            raise ValueError(f"{self.root} exists, is not empty and holds no LeRobot dataset")
+        else:
+            self._create()
+
+    # ------------------------------------------------------------------------------------------------ state
+    @property
+    def num_episodes(self) -> int:
+        """Episodes saved in the dataset."""
+        return self._journal["total_episodes"]
+
+    @property
+    def saved_info(self) -> list[dict]:
+        """The ``info`` of every saved episode, in episode order."""
+        return list(self._journal["saved"])
+
+    @property
+    def discarded_info(self) -> list[dict]:
+        """The ``info`` of every discarded episode."""
+        return list(self._journal["discarded"])
+
+    # ------------------------------------------------------------------------------------------------ writing
+    def add_frame(self, frame: dict[str, Any]) -> None:
+        """Append one frame (dataset keys plus ``task``) to the current episode; LeRobot checks dtypes/shapes."""
+        if self._dataset is None:
+            self._dataset = self._open_session()
+        self._dataset.add_frame(frame)
+
+    def save_episode(self, info: dict | None = None) -> None:
+        """Write the current episode, make it durable, and record ``info`` with it."""
+        if self._dataset is None or not self._dataset.has_pending_frames():
+            raise RuntimeError("save_episode() with no frames added since the last save or discard")
+        self._dataset.save_episode()
+        self._close_session()
+        self._journal["saved"].append(dict(info or {}))
+        self._commit()
+
+    def discard_episode(self, info: dict | None = None) -> None:
+        """Drop the current episode's frames (nothing is written); ``info`` is remembered as discarded."""
+        if self._dataset is not None:
+            self._dataset.clear_episode_buffer()
+            self._close_session()
+        self._journal["discarded"].append(dict(info or {}))
+        self._commit()
+
+    def finalize(self) -> None:
+        """Close the writer; an episode still being recorded is discarded (not saved)."""
+        if self._dataset is not None:
+            self._dataset.clear_episode_buffer()
+            self._close_session()
+
+    # ------------------------------------------------------------------------------------------------ internals
+    def _create(self) -> None:
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        LeRobotDataset.create(
+            self.repo_id, self.fps, self.features, root=self.root, robot_type=self.robot_type, use_videos=False
+        ).finalize()
+        self._commit()
+
+    def _open_session(self):
+        from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+        return LeRobotDataset.resume(self.repo_id, root=self.root)
+
+    def _close_session(self) -> None:
+        self._dataset.finalize()
+        self._dataset = None
+        shutil.rmtree(self.root / "images", ignore_errors=True)
+
+    def _dataset_files(self) -> list[str]:
+        skip = (JOURNAL, SNAPSHOT_DIR)
+        files = []
+        for path in self.root.rglob("*"):
+            rel = path.relative_to(self.root).as_posix()
+            if path.is_file() and not rel.startswith(skip):
+                files.append(rel)
+        return sorted(files)
+
+    def _commit(self) -> None:
+        info = json.loads((self.root / "meta" / "info.json").read_text())
+        self._journal["total_episodes"] = int(info["total_episodes"])
+        self._journal["files"] = self._dataset_files()
+        snapshot = self.root / SNAPSHOT_DIR
+        snapshot.mkdir(parents=True, exist_ok=True)
+        for rel in SNAPSHOT_FILES:
+            if (self.root / rel).exists():
+                shutil.copy2(self.root / rel, snapshot / Path(rel).name)
+        tmp = self.root / (JOURNAL + ".tmp")
+        tmp.write_text(json.dumps(self._journal, indent=1))
+        os.replace(tmp, self.root / JOURNAL)
+
+    def _open_existing(self) -> None:
+        info = json.loads((self.root / "meta" / "info.json").read_text())
+        if info["fps"] != self.fps:
+            raise ValueError(f"{self.root} holds a dataset at {info['fps']} fps, not {self.fps}")
+        stored = {k: v for k, v in info["features"].items() if k in self.features}
+        if _comparable(stored) != _comparable(self.features) or set(self.features) - set(info["features"]):
+            raise ValueError(
+                f"{self.root} holds a dataset with different features: {sorted(info['features'])} "
+                f"(wanted {sorted(self.features)}); use another --root or the same options"
+            )
+        journal_path = self.root / JOURNAL
+        if not journal_path.exists():
+            self._journal["total_episodes"] = int(info["total_episodes"])
+            self._journal["saved"] = [{} for _ in range(self._journal["total_episodes"])]
+            return
+        self._journal = json.loads(journal_path.read_text())
+        if self._dataset_files() != self._journal["files"] or info["total_episodes"] != self._journal["total_episodes"]:
+            self._roll_back()
+
+    def _roll_back(self) -> None:
+        keep = set(self._journal["files"])
+        for rel in self._dataset_files():
+            if rel not in keep:
+                (self.root / rel).unlink()
+        for rel in SNAPSHOT_FILES:
+            copy = self.root / SNAPSHOT_DIR / Path(rel).name
+            if copy.exists():
+                shutil.copy2(copy, self.root / rel)
+        shutil.rmtree(self.root / "images", ignore_errors=True)
