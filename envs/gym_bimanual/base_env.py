@@ -147,6 +147,7 @@ class BimanualEnv(gym.Env):
         for arm in robot.ARMS:
             ranges = np.array([self.model.joint(j).range for j in robot.ARM_JOINTS[arm]])
             low[robot.ARM_INDICES[arm]], high[robot.ARM_INDICES[arm]] = ranges[:, 0], ranges[:, 1]
+        self._joint_low, self._joint_high = low, high  # float64: clipping to the float32 bounds could overshoot
         self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         spaces = {"agent_pos": gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)}
         if self.sensors is not None:
@@ -251,7 +252,7 @@ class BimanualEnv(gym.Env):
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise ValueError(f"action has non-finite values (NaN or inf) at indices {bad.tolist()}")
-        return np.clip(a, self.action_space.low, self.action_space.high)
+        return np.clip(a, self._joint_low, self._joint_high)
 
     def _observe(self) -> dict[str, Any]:
         obs: dict[str, Any] = {
@@ -278,6 +279,7 @@ class BimanualEnv(gym.Env):
         mujoco.mj_forward(self.model, self.data)
         for _ in range(SETTLE_STEPS):
             mujoco.mj_step(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)
         self._step_count = 0
         self._stage = 0
         self._success_streak = 0
@@ -292,6 +294,7 @@ class BimanualEnv(gym.Env):
             if self._perturbations is not None:
                 self._perturbations.on_step(self.model, self.data, self._step_count)
             mujoco.mj_step(self.model, self.data)
+        mujoco.mj_forward(self.model, self.data)  # positions, contacts and sensors of the final state
         self._target = target
         self._step_count += 1
         status = self._evaluate()
