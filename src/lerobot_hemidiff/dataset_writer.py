@@ -15,10 +15,11 @@ commits a journal (``meta/hemidiff_journal.json``, written atomically) listing t
 files restored. Each saved or discarded episode can carry an ``info`` dict (e.g. the seed) kept in the journal, so
 a resumed run can skip what is already done.
 
-API: ``DemoDatasetWriter(root, features, fps, repo_id=..., robot_type=...)``, ``add_frame(frame)``,
-``save_episode(info)``, ``discard_episode(info)``, ``finalize()``; ``saved_info`` / ``discarded_info``; helpers
-``features_for(observation_space)`` and ``frame_from(obs, action, task)`` for the key mapping of
-``docs/interfaces.md``. Nothing is ever pushed to the Hub.
+API: ``DemoWriter(root, repo_id, env)`` (features from the env's observation space, fps from its control rate),
+``add_frame(obs, action, task)`` (a gym observation and the action taken from it), ``save_episode(info)``,
+``discard_episode(info)``, ``finalize()``; ``num_episodes``, ``saved_info``, ``discarded_info``. The key mapping of
+``docs/interfaces.md`` is in ``features_for(observation_space)`` and ``frame_from(obs, action, task)``. Nothing is
+ever pushed to the Hub.
 """
 
 from __future__ import annotations
@@ -81,20 +82,13 @@ def _comparable(features: dict) -> dict:
     return {k: {"dtype": v["dtype"], "shape": list(v["shape"])} for k, v in features.items()}
 
 
-class DemoDatasetWriter:
-    """Appends episodes to the LeRobot dataset at ``root`` (created on the first saved episode)."""
+class DemoWriter:
+    """Appends episodes of ``env`` to the LeRobot dataset at ``root`` (created empty if the root is new)."""
 
-    def __init__(
-        self,
-        root: str | Path,
-        features: dict[str, dict],
-        fps: int,
-        repo_id: str = "local/hemidiff_demos",
-        robot_type: str = "bimanual_vx300s",
-    ):
+    def __init__(self, root: str | Path, repo_id: str, env, robot_type: str = "bimanual_vx300s"):
         self.root = Path(root)
-        self.features = features
-        self.fps = int(fps)
+        self.features = features_for(env.observation_space)
+        self.fps = int(round(env.unwrapped.control_hz))
         self.repo_id = repo_id
         self.robot_type = robot_type
         self._dataset = None
@@ -123,11 +117,11 @@ class DemoDatasetWriter:
         return list(self._journal["discarded"])
 
     # ------------------------------------------------------------------------------------------------ writing
-    def add_frame(self, frame: dict[str, Any]) -> None:
-        """Append one frame (dataset keys plus ``task``) to the current episode; LeRobot checks dtypes/shapes."""
+    def add_frame(self, obs: dict, action: np.ndarray, task: str) -> None:
+        """Append one frame (an observation and the action taken from it) to the current episode."""
         if self._dataset is None:
             self._dataset = self._open_session()
-        self._dataset.add_frame(frame)
+        self._dataset.add_frame(frame_from(obs, action, task))
 
     def save_episode(self, info: dict | None = None) -> None:
         """Write the current episode, make it durable, and record ``info`` with it."""

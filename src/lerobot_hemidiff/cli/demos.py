@@ -1,0 +1,147 @@
+"""hemidiff-demos: record scripted-expert demonstrations of a gym_bimanual task as a local LeRobot dataset.
+
+    hemidiff-demos --task LiftTray-v0 --episodes 50 --root data/lift_tray \\
+        [--modalities rgb pointcloud tactile semantic] [--cameras top left_wrist right_wrist] \\
+        [--difficulty easy|medium|hard|'{"field": value}'] [--keep-failures] [--seed 0]
+
+Attempt ``k`` runs the expert from ``env.reset(seed=S + k)`` with its own generator seeded ``S + k``, so every
+episode is reproducible from its seed. Only successful episodes are kept unless ``--keep-failures``. The run
+stops when the dataset holds ``--episodes`` episodes (or after ``--max-attempts``). Running again on the same
+``--root`` appends, skipping seeds already saved or discarded; an interrupted run leaves the saved episodes
+intact (``lerobot_hemidiff.dataset_writer``). Nothing is pushed to the Hub. ``--modalities`` with no values
+records the robot state only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+from tqdm import tqdm
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="hemidiff-demos", description=__doc__.split("\n")[0])
+    p.add_argument("--task", required=True, help="task id, e.g. LiftTray-v0 (the gym_bimanual/ prefix is optional)")
+    p.add_argument("--episodes", type=int, required=True, help="episodes the dataset should hold at the end")
+    p.add_argument("--root", required=True, help="dataset directory (created, or appended to)")
+    p.add_argument("--repo-id", default=None, help="dataset repo id stored in the metadata (default local/<task>)")
+    p.add_argument("--modalities", nargs="*", default=["rgb", "pointcloud", "tactile", "semantic"])
+    p.add_argument("--cameras", nargs="+", default=["top", "left_wrist", "right_wrist"])
+    p.add_argument("--image-size", nargs=2, type=int, default=[96, 128], metavar=("H", "W"))
+    p.add_argument("--num-points", type=int, default=512)
+    p.add_argument("--fps", type=float, default=10.0, help="control rate (Hz)")
+    p.add_argument("--difficulty", default="easy", help="easy, medium, hard, or a JSON dict of difficulty fields")
+    p.add_argument("--keep-failures", action="store_true", help="also save episodes where the expert failed")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first attempt")
+    p.add_argument("--max-attempts", type=int, default=None, help="give up after this many new attempts (3x)")
+    args = p.parse_args(argv)
+    if args.episodes <= 0:
+        p.error(f"--episodes must be positive, got {args.episodes}")
+    return args
+
+
+def make_env(args: argparse.Namespace):
+    import gymnasium as gym
+
+    import gym_bimanual
+
+    name = args.task.removeprefix("gym_bimanual/")
+    env_id = f"gym_bimanual/{name}"
+    if env_id not in gym.registry:
+        known = [f"{t}-v0" for t in gym_bimanual.TASKS]
+        raise SystemExit(f"hemidiff-demos: unknown task {args.task!r}; known tasks: {known}")
+    difficulty = json.loads(args.difficulty) if args.difficulty.lstrip().startswith("{") else args.difficulty
+    return gym.make(
+        env_id,
+        modalities=tuple(args.modalities),
+        cameras=tuple(args.cameras),
+        image_size=tuple(args.image_size),
+        num_points=args.num_points,
+        control_hz=args.fps,
+        difficulty=difficulty,
+    )
+
+
+def record_episode(env, writer, seed: int, task: str) -> dict:
+    """Run the scripted expert from ``seed`` into the writer's current episode; returns the episode's info."""
+    from gym_bimanual.scripted import make_expert
+
+    expert = make_expert(env, np.random.default_rng(seed))
+    expert.reset()
+    obs, info = env.reset(seed=seed)
+    steps = 0
+    while True:
+        action = expert(obs)
+        writer.add_frame(obs, action, task)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            return {"seed": seed, "success": bool(info["is_success"]), "steps": steps, "stage": int(info["stage"])}
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Record until the dataset holds ``args.episodes`` episodes; returns a summary."""
+    from lerobot_hemidiff.dataset_writer import DemoWriter
+
+    env = make_env(args)
+    task = env.unwrapped.task_description
+    repo_id = args.repo_id or f"local/{args.task.removeprefix('gym_bimanual/')}"
+    writer = DemoWriter(args.root, repo_id, env)
+    done = {i["seed"] for i in writer.saved_info + writer.discarded_info if "seed" in i}
+    max_attempts = args.max_attempts or 3 * args.episodes
+    start = time.perf_counter()
+    attempts = saved = successes = 0
+    seed = args.seed
+    bar = tqdm(total=args.episodes, initial=min(writer.num_episodes, args.episodes), desc=f"{args.task} demos")
+    try:
+        while writer.num_episodes < args.episodes and attempts < max_attempts:
+            if seed in done:
+                seed += 1
+                continue
+            info = record_episode(env, writer, seed, task)
+            attempts += 1
+            successes += info["success"]
+            if info["success"] or args.keep_failures:
+                writer.save_episode(info)
+                saved += 1
+                bar.update(1)
+            else:
+                writer.discard_episode(info)
+            bar.set_postfix(seed=seed, success=info["success"])
+            seed += 1
+    finally:
+        writer.finalize()
+        bar.close()
+        env.close()
+    elapsed = time.perf_counter() - start
+    return {
+        "task": args.task,
+        "root": str(args.root),
+        "episodes_in_dataset": writer.num_episodes,
+        "saved_this_run": saved,
+        "attempts_this_run": attempts,
+        "expert_success_rate": round(successes / attempts, 3) if attempts else None,
+        "seconds": round(elapsed, 2),
+        "episodes_per_minute": round(60 * saved / elapsed, 2) if elapsed > 0 else None,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point ``hemidiff-demos``."""
+    args = parse_args(argv)
+    summary = run(args)
+    print(json.dumps(summary))
+    if summary["episodes_in_dataset"] < args.episodes:
+        print(
+            f"hemidiff-demos: only {summary['episodes_in_dataset']} of {args.episodes} episodes after "
+            f"{summary['attempts_this_run']} attempts (raise --max-attempts or use --keep-failures)"
+        )
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
