@@ -9,7 +9,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first mujoco import
 
-import gymnasium as gym  # noqa: E402
+import gymnasium as gym
 
 TASKS = {
     "LiftTray": ("gym_bimanual.tasks.lift_tray:LiftTrayEnv", 100),

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import mujoco
@@ -83,12 +83,12 @@ def resolve_difficulty(presets: dict[str, Any], difficulty: str | dict) -> Any:
 class BimanualEnv(gym.Env):
     """Two ViperX 300 s arms at a table; subclasses add the task (objects, reset, success)."""
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    metadata: ClassVar[dict] = {"render_modes": ["rgb_array"], "render_fps": 10}
     task_description: str = ""
     num_stages: int = 1
     main_body: str = ""
     """The task's main object (the default body of the ``push`` perturbation)."""
-    difficulty_presets: dict[str, Any] = {}
+    difficulty_presets: ClassVar[dict[str, Any]] = {}
 
     def __init__(
         self,
@@ -257,7 +257,9 @@ class BimanualEnv(gym.Env):
     def _observe(self) -> dict[str, Any]:
         obs: dict[str, Any] = {
             "agent_pos": np.clip(
-                self.joint_positions(), self.observation_space["agent_pos"].low, self.observation_space["agent_pos"].high
+                self.joint_positions(),
+                self.observation_space["agent_pos"].low,
+                self.observation_space["agent_pos"].high,
             ).astype(np.float32)
         }
         if self.sensors is not None:

@@ -210,7 +210,9 @@ def build_scene(stiffness: ArmStiffness = ArmStiffness()) -> mujoco.MjSpec:
     spec.visual.global_.offwidth = 640
     spec.visual.global_.offheight = 480
     world = spec.worldbody
-    world.add_light(name="key", pos=[0, -0.5, 2.0], dir=[0, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=0)
+    world.add_light(
+        name="key", pos=[0, -0.5, 2.0], dir=[0, 0.3, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, castshadow=0
+    )
     world.add_geom(
         name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05], pos=[0, 0, FLOOR_Z], rgba=[0.3, 0.3, 0.35, 1]
     )

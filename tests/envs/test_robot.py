@@ -24,7 +24,7 @@ def random_q(rng, env):
 
 def test_scene_has_named_cameras_sites_fingers_and_floor():
     model = robot.build_scene().compile()
-    names = lambda n, kind: {mujoco.mj_id2name(model, kind, i) for i in range(n)}  # noqa: E731
+    names = lambda n, kind: {mujoco.mj_id2name(model, kind, i) for i in range(n)}
     assert {"top", "left_wrist", "right_wrist"} <= names(model.ncam, mujoco.mjtObj.mjOBJ_CAMERA)
     assert set(robot.TCP_SITES.values()) <= names(model.nsite, mujoco.mjtObj.mjOBJ_SITE)
     assert set(robot.FINGER_BODIES) <= names(model.nbody, mujoco.mjtObj.mjOBJ_BODY)

@@ -23,7 +23,9 @@ def env(request):
 
 def object_qpos(env):
     u = env.unwrapped
-    arm_dofs = {u.model.joint(j).qposadr[0] for a in robot.ARMS for j in (*robot.ARM_JOINTS[a], *robot.FINGER_JOINTS[a])}
+    arm_dofs = {
+        u.model.joint(j).qposadr[0] for a in robot.ARMS for j in (*robot.ARM_JOINTS[a], *robot.FINGER_JOINTS[a])
+    }
     return np.array([u.data.qpos[i] for i in range(u.model.nq) if i not in arm_dofs])
 
 

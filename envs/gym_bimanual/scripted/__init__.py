@@ -33,5 +33,5 @@ def make_expert(env, rng: np.random.Generator | None = None) -> PhaseExpert:
     rng = np.random.default_rng() if rng is None else rng
     for cls, phases in EXPERT_PHASES.items():
         if isinstance(task, cls):
-            return PhaseExpert(task, rng, lambda: phases(rng))
+            return PhaseExpert(task, rng, lambda build=phases: build(rng))
     raise ValueError(f"no scripted expert for {type(task).__name__}; known: {[c.__name__ for c in EXPERT_PHASES]}")

@@ -43,7 +43,9 @@ def peg_in_hole_phases(rng: np.random.Generator) -> list[Phase]:
 
     def lift(s):
         up = np.array([0.0, 0.0, 0.1])
-        return pose(s["left_tcp"][:3, :3], s["left_tcp"][:3, 3] + up), pose(s["right_tcp"][:3, :3], s["right_tcp"][:3, 3] + up)
+        return pose(s["left_tcp"][:3, :3], s["left_tcp"][:3, 3] + up), pose(
+            s["right_tcp"][:3, :3], s["right_tcp"][:3, 3] + up
+        )
 
     def peg_goal(s, socket: np.ndarray, standoff: float) -> np.ndarray:
         """Right TCP goal putting the peg tip ``standoff`` outside the opening of ``socket`` (4x4), on its axis."""

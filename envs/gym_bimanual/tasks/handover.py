@@ -23,6 +23,7 @@ Difficulty fields (:class:`HandoverDifficulty`):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -67,7 +68,7 @@ class HandoverEnv(BimanualEnv):
 
     main_body = BAR_BODY
     task_description = "Pick up the bar with the left arm, hand it to the right arm and place it on the target."
-    difficulty_presets = {
+    difficulty_presets: ClassVar[dict] = {
         "easy": HandoverDifficulty(),
         "medium": HandoverDifficulty(True, (0.04, 0.06), 15.0, (0.03, 0.05), 0.04, 3),
         "hard": HandoverDifficulty(True, (0.05, 0.08), 25.0, (0.04, 0.07), 0.025, 5),
@@ -121,7 +122,8 @@ class HandoverEnv(BimanualEnv):
         left = self._arm_grasps("left", self._bar_geoms)
         right = self._arm_grasps("right", self._bar_geoms)
         left_touch = any(
-            self._geoms_touch(self._finger_geoms[f], self._bar_geoms) for f in ("left/left_finger_link", "left/right_finger_link")
+            self._geoms_touch(self._finger_geoms[f], self._bar_geoms)
+            for f in ("left/left_finger_link", "left/right_finger_link")
         )
         lifted = height > LIFTED
         if right and lifted and not left_touch:

@@ -22,6 +22,7 @@ Difficulty fields (:class:`LiftTrayDifficulty`):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -61,7 +62,7 @@ class LiftTrayEnv(BimanualEnv):
     main_body = TRAY_BODY
     task_description = "Grasp both handles of the tray and lift it together, keeping it level."
     num_stages = 3
-    difficulty_presets = {
+    difficulty_presets: ClassVar[dict] = {
         "easy": LiftTrayDifficulty(),
         "medium": LiftTrayDifficulty((0.05, 0.07), 15.0, 0.12, 6.0, 5),
         "hard": LiftTrayDifficulty((0.08, 0.10), 25.0, 0.15, 4.0, 10),

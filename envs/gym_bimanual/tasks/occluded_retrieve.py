@@ -28,6 +28,7 @@ Difficulty fields (:class:`OccludedRetrieveDifficulty`):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -78,7 +79,7 @@ class OccludedRetrieveEnv(BimanualEnv):
 
     main_body = CUBE_BODY
     task_description = "Lift the occluder away with the left arm and retrieve the hidden cube with the right arm."
-    difficulty_presets = {
+    difficulty_presets: ClassVar[dict] = {
         "easy": OccludedRetrieveDifficulty(),
         "medium": OccludedRetrieveDifficulty(True, (0.03, 0.05), 10.0, 0.02, 0.1, 0.04, 3),
         "hard": OccludedRetrieveDifficulty(True, (0.04, 0.07), 20.0, 0.03, 0.12, 0.025, 5),
@@ -93,8 +94,15 @@ class OccludedRetrieveEnv(BimanualEnv):
         friction = [1.0, 0.005, 0.0001]
         cube = spec.worldbody.add_body(name=CUBE_BODY)
         cube.add_freejoint(name="cube/free")
-        cube.add_geom(name="cube/geom", type=box, size=[CUBE_HALF] * 3, mass=0.05, rgba=[0.9, 0.1, 0.6, 1],
-                      condim=4, friction=friction)
+        cube.add_geom(
+            name="cube/geom",
+            type=box,
+            size=[CUBE_HALF] * 3,
+            mass=0.05,
+            rgba=[0.9, 0.1, 0.6, 1],
+            condim=4,
+            friction=friction,
+        )
         hood = spec.worldbody.add_body(name=OCCLUDER_BODY)
         hood.add_freejoint(name="occluder/free")
         hx, hy, hz, w = *HOOD_HALF, HOOD_WALL
@@ -106,12 +114,25 @@ class OccludedRetrieveEnv(BimanualEnv):
             ("handle", HANDLE_HALF, (0, 0, hz + HANDLE_HALF[2])),
         )
         for name, size, pos in parts:
-            hood.add_geom(name=f"occluder/{name}", type=box, size=size, pos=pos, mass=0.04,
-                          rgba=[0.45, 0.45, 0.5, 1] if name != "handle" else [0.9, 0.6, 0.1, 1],
-                          condim=4, friction=friction)
+            hood.add_geom(
+                name=f"occluder/{name}",
+                type=box,
+                size=size,
+                pos=pos,
+                mass=0.04,
+                rgba=[0.45, 0.45, 0.5, 1] if name != "handle" else [0.9, 0.6, 0.1, 1],
+                condim=4,
+                friction=friction,
+            )
         target = spec.worldbody.add_body(name="target", mocap=True)
-        target.add_geom(name="target/disc", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[TARGET_RADIUS, 0.0005, 0],
-                        contype=0, conaffinity=0, rgba=[0.2, 0.8, 0.3, 1])
+        target.add_geom(
+            name="target/disc",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[TARGET_RADIUS, 0.0005, 0],
+            contype=0,
+            conaffinity=0,
+            rgba=[0.2, 0.8, 0.3, 1],
+        )
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty

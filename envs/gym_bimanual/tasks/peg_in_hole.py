@@ -25,6 +25,7 @@ Difficulty fields (:class:`PegInHoleDifficulty`):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import mujoco
 import numpy as np
@@ -67,7 +68,7 @@ class PegInHoleEnv(BimanualEnv):
     main_body = PEG_BODY
     task_description = "Pick up the socket with the left arm and the peg with the right arm, and insert the peg."
     num_stages = 4
-    difficulty_presets = {
+    difficulty_presets: ClassVar[dict] = {
         "easy": PegInHoleDifficulty(),
         "medium": PegInHoleDifficulty(0.0025, 0.035, (0.03, 0.05), 10.0, 3),
         "hard": PegInHoleDifficulty(0.0015, 0.045, (0.04, 0.07), 20.0, 5),
@@ -83,8 +84,9 @@ class PegInHoleEnv(BimanualEnv):
         friction = [1.0, 0.005, 0.0001]
         peg = spec.worldbody.add_body(name=PEG_BODY)
         peg.add_freejoint(name="peg/free")
-        peg.add_geom(name="peg/geom", type=box, size=PEG_HALF, mass=0.08, rgba=[0.9, 0.8, 0.1, 1], condim=4,
-                     friction=friction)
+        peg.add_geom(
+            name="peg/geom", type=box, size=PEG_HALF, mass=0.08, rgba=[0.9, 0.8, 0.1, 1], condim=4, friction=friction
+        )
         socket = spec.worldbody.add_body(name=SOCKET_BODY)
         socket.add_freejoint(name="socket/free")
         h, L = self.hole_half, SOCKET_HALF_LENGTH
@@ -94,8 +96,16 @@ class PegInHoleEnv(BimanualEnv):
             ("side_pos", (L, WALL / 2, h), (0, h + WALL / 2, 0)),
             ("side_neg", (L, WALL / 2, h), (0, -h - WALL / 2, 0)),
         ):
-            socket.add_geom(name=f"socket/{name}", type=box, size=size, pos=pos, mass=0.04,
-                            rgba=[0.3, 0.3, 0.9, 1], condim=4, friction=friction)
+            socket.add_geom(
+                name=f"socket/{name}",
+                type=box,
+                size=size,
+                pos=pos,
+                mass=0.04,
+                rgba=[0.3, 0.3, 0.9, 1],
+                condim=4,
+                friction=friction,
+            )
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
