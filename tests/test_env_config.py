@@ -1,0 +1,144 @@
+"""The LeRobot env config ``bimanual``: features, the observation key mapping, CLI parsing, lerobot-eval."""
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+
+import draccus
+import numpy as np
+import pytest
+from lerobot.configs import FeatureType
+from lerobot.envs.configs import EnvConfig
+from lerobot.envs.factory import make_env
+from lerobot.envs.utils import env_to_policy_features, preprocess_observation
+
+from lerobot_hemidiff.env_config import BimanualEnvConfig
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def test_default_features_follow_the_interface_table():
+    cfg = BimanualEnvConfig()
+    assert cfg.gym_id == "gym_bimanual/LiftTray-v0" and cfg.package_name == "gym_bimanual"
+    features = env_to_policy_features(cfg)
+    expected = {
+        "action": ((14,), FeatureType.ACTION),
+        "observation.state": ((14,), FeatureType.STATE),
+        "observation.images.top": ((3, 96, 128), FeatureType.VISUAL),
+        "observation.images.left_wrist": ((3, 96, 128), FeatureType.VISUAL),
+        "observation.images.right_wrist": ((3, 96, 128), FeatureType.VISUAL),
+        "observation.pointcloud": ((512, 6), FeatureType.STATE),
+        "observation.tactile": ((16, 16, 4), FeatureType.STATE),
+        "observation.semantic": ((512, 6), FeatureType.STATE),
+    }
+    assert {k: (tuple(f.shape), f.type) for k, f in features.items()} == expected
+
+
+def test_features_follow_the_selected_modalities():
+    cfg = BimanualEnvConfig(modalities=["tactile"], cameras=["top"])
+    assert set(env_to_policy_features(cfg)) == {"action", "observation.state", "observation.tactile"}
+    cfg = BimanualEnvConfig(modalities=["rgb"], cameras=["top"], image_size=(48, 64), num_points=128)
+    assert env_to_policy_features(cfg)["observation.images.top"].shape == (3, 48, 64)
+    with pytest.raises(ValueError, match="unknown modalities \\['lidar'\\]"):
+        BimanualEnvConfig(modalities=["rgb", "lidar"])
+
+
+def test_cli_parsing_of_choice_type_lists_and_dicts():
+    @dataclass
+    class Wrapper:
+        env: EnvConfig
+
+    cfg = draccus.parse(
+        Wrapper,
+        args=[
+            "--env.type=bimanual",
+            "--env.task=Handover-v0",
+            "--env.modalities=[rgb,tactile]",
+            "--env.cameras=[top]",
+            '--env.perturbations={"tactile_failure": {"arm": "left"}}',
+            '--env.difficulty={"hold_steps": 3}',
+        ],
+    ).env
+    assert isinstance(cfg, BimanualEnvConfig) and cfg.gym_id == "gym_bimanual/Handover-v0"
+    assert cfg.gym_kwargs["perturbations"] == {"tactile_failure": {"arm": "left"}}
+    assert cfg.gym_kwargs["difficulty"] == {"hold_steps": 3}
+    assert cfg.gym_kwargs["modalities"] == ("rgb", "tactile") and "observation.tactile" in cfg.features_map.values()
+
+
+def test_observations_reach_the_policy_under_exactly_the_declared_keys():
+    cfg = BimanualEnvConfig(cameras=["top", "left_wrist"], image_size=(48, 64), num_points=64, episode_length=3)
+    env = make_env(cfg, n_envs=1)["bimanual"][0]
+    try:
+        obs, _ = env.reset(seed=[0])
+        batch = preprocess_observation(obs)
+        declared = {k: f for k, f in env_to_policy_features(cfg).items() if k != "action"}
+        assert set(batch) == set(declared)
+        for key, feature in declared.items():
+            assert tuple(batch[key].shape) == (1, *feature.shape), key
+        assert env.call("_max_episode_steps") == (3,)
+        _, _, _, truncated, _ = env.step(np.stack([env.envs[0].unwrapped.joint_positions()]))
+        assert not truncated[0]  # 1 of 3 steps
+    finally:
+        env.close()
+
+
+def write_tiny_diffusion_policy(path):
+    """A random-init LeRobot diffusion policy (state + one small camera), saved with its processors."""
+    from lerobot.configs import PolicyFeature
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
+    from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
+    from lerobot.policies.factory import make_pre_post_processors
+
+    cfg = DiffusionConfig(
+        input_features={
+            "observation.state": PolicyFeature(FeatureType.STATE, (14,)),
+            "observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 48, 64)),
+        },
+        output_features={"action": PolicyFeature(FeatureType.ACTION, (14,))},
+        horizon=8,
+        n_action_steps=4,
+        down_dims=(16, 32),
+        diffusion_step_embed_dim=16,
+        num_inference_steps=2,
+        pretrained_backbone_weights=None,
+        use_group_norm=True,
+        crop_shape=None,
+        spatial_softmax_num_keypoints=4,
+        device="cpu",
+        push_to_hub=False,
+    )
+    DiffusionPolicy(cfg).save_pretrained(path)
+    for pipeline in make_pre_post_processors(cfg, dataset_stats=None):
+        pipeline.save_pretrained(path)
+
+
+@pytest.mark.slow
+def test_lerobot_eval_runs_an_episode_on_the_bimanual_env(tmp_path):
+    write_tiny_diffusion_policy(tmp_path / "policy")
+    argv = [
+        "lerobot-eval",
+        "--env.type=bimanual",
+        "--env.task=LiftTray-v0",
+        "--env.modalities=[rgb]",
+        "--env.cameras=[top]",
+        "--env.image_size=[48,64]",
+        "--env.episode_length=4",
+        f"--policy.path={tmp_path / 'policy'}",
+        "--policy.device=cpu",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        f"--output_dir={tmp_path / 'eval'}",
+    ]
+    code = (
+        "import sys, lerobot_hemidiff.env_config\n"
+        "from lerobot.scripts.lerobot_eval import main\n"
+        f"sys.argv = {json.dumps(argv)}\n"
+        "main()\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "'n_episodes': 1" in result.stderr + result.stdout
+    assert (tmp_path / "eval" / "videos" / "bimanual_0" / "eval_episode_0.mp4").exists()
