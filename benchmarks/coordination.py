@@ -18,6 +18,7 @@ not recomputed.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import platform
@@ -144,7 +145,7 @@ def stage_synthetic(lambdas: list[float], batch: int) -> dict:
                 scheduler, 16, current_step=torch.zeros(1)
             )
             noise = torch.randn(1, 16, 14)
-            chunk_ms = _median_ms(lambda: _sample(scheduler, steps, noise, one), 5)
+            chunk_ms = _median_ms(functools.partial(_sample, scheduler, steps, noise, one), 5)
             rows.append({
                 "scheduler": f"{kind}-{steps}",
                 "lambda": lam,
@@ -267,9 +268,12 @@ def write(results: dict) -> None:
         syn = results["synthetic"]
         lines += [
             f"## Guidance with a zero-noise model (`{syn['command']}`)", "",
-            f"Synthetic demonstrations around the home pose; {syn['batch']} chunks of horizon {syn['horizon']}; mean "
-            "relative TCP pose error of the final samples against the reference; sampling-loop time per chunk "
-            "(batch 1) includes the guidance.", "",
+            (
+                f"Synthetic demonstrations around the home pose; {syn['batch']} chunks of horizon {syn['horizon']}; "
+                "mean relative TCP pose error of the final samples against the reference; sampling-loop time per "
+                "chunk (batch 1) includes the guidance."
+            ),
+            "",
             "| scheduler | lambda | translation error (cm) | rotation error (rad) | energy | loop ms / chunk |",
             "|---|---|---|---|---|---|",
         ]

@@ -3,7 +3,12 @@
 import pytest
 from coordination_helpers import CARTESIAN_LEFT, CARTESIAN_MJCF, CARTESIAN_RIGHT
 
-from lerobot_hemidiff.coordination import DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM, BimanualKinematics, load_robot_description
+from lerobot_hemidiff.coordination import (
+    DEFAULT_LEFT_ARM,
+    DEFAULT_RIGHT_ARM,
+    BimanualKinematics,
+    load_robot_description,
+)
 
 
 @pytest.fixture(scope="session")

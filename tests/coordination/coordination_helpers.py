@@ -61,7 +61,9 @@ def pose(rotation: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:
 
 def rotation_about(axis, angle) -> torch.Tensor:
     """Rotation matrices ``(..., 3, 3)`` by ``angle`` (rad) about ``axis`` (normalised here)."""
-    from pytorch_kinematics.transforms.rotation_conversions import axis_and_angle_to_matrix_33
+    from pytorch_kinematics.transforms.rotation_conversions import (
+        axis_and_angle_to_matrix_33,
+    )
 
     axis = torch.nn.functional.normalize(torch.as_tensor(axis, dtype=torch.float32), dim=-1)
     return axis_and_angle_to_matrix_33(axis, torch.as_tensor(angle, dtype=torch.float32).expand(axis.shape[:-1]))

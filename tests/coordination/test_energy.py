@@ -4,9 +4,18 @@ import math
 
 import pytest
 import torch
-from coordination_helpers import cartesian_joints, pose, random_rotations, rotation_about
+from coordination_helpers import (
+    cartesian_joints,
+    pose,
+    random_rotations,
+    rotation_about,
+)
 
-from lerobot_hemidiff.coordination import CoordinationEnergy, relative_pose_errors, rotation_angle
+from lerobot_hemidiff.coordination import (
+    CoordinationEnergy,
+    relative_pose_errors,
+    rotation_angle,
+)
 
 
 @pytest.mark.parametrize("angle", [0.0, 1e-4, 0.3, 1.0, 2.5, math.pi - 1e-3])

@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 import torch
-from diffusers import DDIMScheduler, DDPMScheduler
-
-from gym_bimanual.robot import HOME_QPOS
 from coordination_helpers import write_lerobot_dataset
+from diffusers import DDIMScheduler, DDPMScheduler
+from gym_bimanual.robot import HOME_QPOS
 
 from lerobot_hemidiff.coordination import (
     CoordinationEnergy,

@@ -1,13 +1,20 @@
 """Forward kinematics: agreement with MuJoCo, the packaged description, checkpoint fingerprints, bad input."""
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
 import torch
-from coordination_helpers import CARTESIAN_LEFT, CARTESIAN_MJCF, CARTESIAN_RIGHT, cartesian_joints, pose, random_joints
+from coordination_helpers import (
+    CARTESIAN_LEFT,
+    CARTESIAN_MJCF,
+    CARTESIAN_RIGHT,
+    cartesian_joints,
+    pose,
+    random_joints,
+)
+from gym_bimanual import robot  # importing the package registers the tasks
 
-from gym_bimanual import robot
-from gym_bimanual.base_env import BimanualEnv
 from lerobot_hemidiff.coordination import (
     DEFAULT_LEFT_ARM,
     DEFAULT_RIGHT_ARM,
@@ -21,15 +28,6 @@ from lerobot_hemidiff.coordination import (
 )
 
 
-class _ArmsOnlyEnv(BimanualEnv):
-    """The suite's robot scene with no task objects: enough to call its public ``ee_poses``."""
-
-    difficulty_presets = {"easy": {}}
-
-    def _add_objects(self, spec):
-        pass
-
-
 def _rotation_angle_np(R_a: np.ndarray, R_b: np.ndarray) -> float:
     R = R_a.T @ R_b
     sin = np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2
@@ -37,7 +35,7 @@ def _rotation_angle_np(R_a: np.ndarray, R_b: np.ndarray) -> float:
 
 
 def test_fk_matches_env_ee_poses_on_100_random_joint_vectors(robot_kinematics):
-    env = _ArmsOnlyEnv(modalities=(), render_mode=None)
+    env = gym.make("gym_bimanual/LiftTray-v0", modalities=(), render_mode=None).unwrapped
     low, high = env.action_space.low, env.action_space.high
     q = torch.from_numpy(np.random.default_rng(0).uniform(low, high, (100, 14)).astype(np.float32))
     T_left, T_right = robot_kinematics(q)

@@ -6,9 +6,20 @@ import math
 import numpy as np
 import pytest
 import torch
-from coordination_helpers import cartesian_joints, pose, random_joints, rotation_about, write_lerobot_dataset
+from coordination_helpers import (
+    cartesian_joints,
+    pose,
+    random_joints,
+    rotation_about,
+    write_lerobot_dataset,
+)
 
-from lerobot_hemidiff.coordination import DemonstrationReference, load_episodes, mean_rotation, sliding_window_mean
+from lerobot_hemidiff.coordination import (
+    DemonstrationReference,
+    load_episodes,
+    mean_rotation,
+    sliding_window_mean,
+)
 
 
 def test_sliding_window_mean_on_a_known_sequence():

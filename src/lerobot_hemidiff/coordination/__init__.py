@@ -2,7 +2,12 @@
 pose, the energy (Eq. 8) and its guidance of the reverse diffusion (Eq. 9-11)."""
 
 from .energy import CoordinationEnergy, relative_pose_errors, rotation_angle
-from .guidance import COORDINATION_MODES, ChunkGuide, CoordinationGuidance, GuidanceRecord
+from .guidance import (
+    COORDINATION_MODES,
+    ChunkGuide,
+    CoordinationGuidance,
+    GuidanceRecord,
+)
 from .kinematics import (
     DEFAULT_LEFT_ARM,
     DEFAULT_RIGHT_ARM,
@@ -14,7 +19,12 @@ from .kinematics import (
     kinematic_mjcf,
     load_robot_description,
 )
-from .reference import DemonstrationReference, load_episodes, mean_rotation, sliding_window_mean
+from .reference import (
+    DemonstrationReference,
+    load_episodes,
+    mean_rotation,
+    sliding_window_mean,
+)
 
 __all__ = [
     "COORDINATION_MODES",

@@ -23,7 +23,13 @@ import torch
 from torch import nn
 
 from .energy import CoordinationEnergy, min_max_normalize
-from .kinematics import DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM, ArmChain, BimanualKinematics, load_robot_description
+from .kinematics import (
+    DEFAULT_LEFT_ARM,
+    DEFAULT_RIGHT_ARM,
+    ArmChain,
+    BimanualKinematics,
+    load_robot_description,
+)
 from .reference import DemonstrationReference, load_episodes
 
 COORDINATION_MODES = ("time", "proprio")

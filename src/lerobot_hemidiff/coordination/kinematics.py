@@ -58,7 +58,8 @@ def description_fingerprint(description: str) -> str:
 
 
 def kinematic_mjcf(source: str | Path) -> str:
-    """A self-contained, kinematics-only MJCF (bodies, joints, sites) from an MJCF file path or XML text.
+    """A self-contained, kinematics-only MJCF (bodies, joints, sites) from an MJCF file (a ``Path``) or XML text
+    (a ``str``).
 
     Geometry, meshes, actuators, sensors and the like are removed, so the text compiles without any
     mesh file and is stable to fingerprint. Bodies keep their inertials; bodies left without mass are
@@ -140,7 +141,7 @@ def _mjcf_arm(description: str, model: mujoco.MjModel, arm: ArmChain) -> tuple[p
     return chain, base
 
 
-def _urdf_arm(full_chain: pk.Chain, description: str, arm: ArmChain) -> tuple[pk.SerialChain, torch.Tensor]:
+def _urdf_arm(full_chain: pk.Chain, arm: ArmChain) -> tuple[pk.SerialChain, torch.Tensor]:
     links = full_chain.get_link_names()
     for role, name in (("root", arm.root), ("TCP", arm.tcp)):
         if name not in links:
@@ -152,8 +153,7 @@ def _urdf_arm(full_chain: pk.Chain, description: str, arm: ArmChain) -> tuple[pk
             "root the arm at a fixed base link"
         )
     base = to_root.forward_kinematics(torch.zeros(1, 0)).get_matrix()[0]
-    chain = pk.SerialChain(pk.build_chain_from_urdf(description), arm.tcp, arm.root)
-    return chain, base
+    return pk.SerialChain(full_chain, arm.tcp, arm.root), base
 
 
 class BimanualKinematics(nn.Module):
@@ -174,7 +174,7 @@ class BimanualKinematics(nn.Module):
             arms = [_mjcf_arm(description, model, arm) for arm in (left, right)]
         else:
             full_chain = pk.build_chain_from_urdf(description)
-            arms = [_urdf_arm(full_chain, description, arm) for arm in (left, right)]
+            arms = [_urdf_arm(full_chain, arm) for arm in (left, right)]
         (self._left_chain, left_base), (self._right_chain, right_base) = arms
         for side, arm, chain in (("left", left, self._left_chain), ("right", right, self._right_chain)):
             joints = chain.get_joint_parameter_names()
@@ -185,11 +185,12 @@ class BimanualKinematics(nn.Module):
                 )
         self.register_buffer("left_base", left_base, persistent=False)
         self.register_buffer("right_base", right_base, persistent=False)
-        self.register_buffer("robot_description", torch.tensor(list(description.encode("utf-8")), dtype=torch.uint8))
-        self.register_buffer(
-            "robot_description_sha256", torch.tensor(list(hashlib.sha256(description.encode()).digest()), dtype=torch.uint8)
-        )
         self.description_fingerprint = description_fingerprint(description)
+        self.register_buffer("robot_description", torch.frombuffer(bytearray(description.encode("utf-8")), dtype=torch.uint8))
+        self.register_buffer(
+            "robot_description_sha256",
+            torch.frombuffer(bytearray.fromhex(self.description_fingerprint), dtype=torch.uint8),
+        )
 
     @property
     def description(self) -> str:
