@@ -82,6 +82,16 @@ def test_guided_sampling_ends_with_lower_energy_than_unguided(robot_kinematics, 
     assert guide.history[0].energy.shape == (BATCH,) and guide.history[0].timestep == int(guide.scheduler.timesteps[0])
 
 
+def test_guidance_works_under_inference_mode(robot_kinematics, demonstrations):
+    """lerobot-eval samples under torch.inference_mode(); the guide still takes its FK gradient."""
+    guidance = _guidance(robot_kinematics, demonstrations)
+    with torch.inference_mode():
+        guide = guidance.chunk_guide(_scheduler(), HORIZON, current_step=torch.tensor([0, 7, 14, 40]))
+        guided = _sample(guide.scheduler, _noise(), 100, guide)
+        unguided = _sample(_scheduler(), _noise(), 100)
+        assert (guide.energy(guided) < guide.energy(unguided)).all()
+
+
 def test_lambda_zero_is_exactly_unguided(robot_kinematics, demonstrations):
     guidance = _guidance(robot_kinematics, demonstrations, coordination_lambda=0.0)
     scheduler = _scheduler()

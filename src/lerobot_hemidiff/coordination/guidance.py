@@ -92,9 +92,11 @@ class ChunkGuide:
             raise ValueError(
                 f"sample {tuple(sample.shape)} does not match the guide's chunk {tuple(self.ref_translation.shape[:2])}"
             )
-        with torch.enable_grad():
-            x = sample.detach().to(torch.float32).requires_grad_(True)
-            energy = self.energy_fn(x, self.ref_translation, self.ref_rotation)
+        # Samplers run under no_grad or inference_mode (lerobot-eval): leave both for the FK gradient; clones
+        # turn inference tensors into ordinary ones autograd may save.
+        with torch.inference_mode(False), torch.enable_grad():
+            x = sample.detach().to(torch.float32).clone().requires_grad_(True)
+            energy = self.energy_fn(x, self.ref_translation.clone(), self.ref_rotation.clone())
             (grad,) = torch.autograd.grad(energy.sum(), x)
         grad_norm = grad.flatten(1).norm(dim=-1)
         self.history.append(GuidanceRecord(step, energy.detach(), grad_norm))

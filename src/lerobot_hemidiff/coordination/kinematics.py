@@ -199,7 +199,8 @@ class BimanualKinematics(nn.Module):
 
     def _chain_on(self, chain: pk.SerialChain, device: torch.device) -> pk.SerialChain:
         if chain.device != device:
-            chain.to(device=device)
+            with torch.inference_mode(False):  # the chain's tensors must stay usable by autograd
+                chain.to(device=device)
         return chain
 
     def forward(self, joints: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
