@@ -9,17 +9,17 @@ import pytest
 
 pytest.importorskip("dynamixel_sdk")
 
-from fake_dynamixel import FakeDynamixelPort  # noqa: E402
+from fake_dynamixel import FakeDynamixelPort
 
-from lerobot_hemidiff.teleop import (  # noqa: E402
+from lerobot_hemidiff.teleop import (
     BIMANUAL_ACTION_NAMES,
     BiGello,
     BiGelloConfig,
     GelloArmConfig,
     LeaderFollowerMismatchError,
 )
-from lerobot_hemidiff.teleop.calibration import GelloCalibration  # noqa: E402
-from lerobot_hemidiff.teleop.config_bi_gello import ALOHA_START_POSE, SIGN_CHECK_POSE  # noqa: E402
+from lerobot_hemidiff.teleop.calibration import GelloCalibration
+from lerobot_hemidiff.teleop.config_bi_gello import ALOHA_START_POSE, SIGN_CHECK_POSE
 
 BUILDS = {  # how each fake leader is "assembled": the calibration must find these
     "left": GelloCalibration(np.array([0, 1, -1, 2, 0, 3]) * np.pi / 2, [1, -1, 1, 1, -1, 1], 2000, 2800),
@@ -125,6 +125,6 @@ def test_import_is_light_without_dynamixel_sdk():
         "assert TeleoperatorConfig.get_choice_class('bi_gello').__name__ == 'BiGelloConfig'\n"
         "print('ok')\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"

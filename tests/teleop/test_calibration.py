@@ -1,8 +1,18 @@
 import numpy as np
 import pytest
 
-from lerobot_hemidiff.teleop.calibration import GelloCalibration, fit_offsets, gripper_fraction, radians_to_ticks
-from lerobot_hemidiff.teleop.config_bi_gello import ALOHA_START_POSE, ARM_JOINT_NAMES, ARM_MOTOR_NAMES, SIGN_CHECK_POSE
+from lerobot_hemidiff.teleop.calibration import (
+    GelloCalibration,
+    fit_offsets,
+    gripper_fraction,
+    radians_to_ticks,
+)
+from lerobot_hemidiff.teleop.config_bi_gello import (
+    ALOHA_START_POSE,
+    ARM_JOINT_NAMES,
+    ARM_MOTOR_NAMES,
+    SIGN_CHECK_POSE,
+)
 
 NAMES = list(ARM_JOINT_NAMES)
 

@@ -1,7 +1,4 @@
-"""Recorder pieces that need no dataset: the episode loop, controls, the start check and the atomic commit."""
-
-import os
-from pathlib import Path
+"""Recorder pieces that need no dataset: the episode loop, controls, operators and the start check."""
 
 import numpy as np
 import pytest
@@ -11,9 +8,7 @@ from lerobot_hemidiff.cli.record import (
     ReplayOperator,
     ScriptedControls,
     ScriptedOperator,
-    commit_episode,
     leader_vector,
-    recover_dataset,
     run_episode,
     start_leader,
 )
@@ -23,9 +18,8 @@ from lerobot_hemidiff.teleop.virtual_gello import VirtualGello, VirtualGelloConf
 
 @pytest.fixture(scope="module")
 def env():
-    import gymnasium as gym
-
     import gym_bimanual  # noqa: F401
+    import gymnasium as gym
 
     made = gym.make("gym_bimanual/LiftTray-v0", modalities=())
     yield made
@@ -97,49 +91,3 @@ def test_leader_vector_orders_keys_and_names_missing_ones():
         leader_vector({k: 0.0 for k in BIMANUAL_ACTION_NAMES[:-1]})
     with pytest.raises(ValueError, match=r"\(T, 14\)"):
         ReplayOperator(np.zeros((3, 7)))
-
-
-def _write(text):
-    def write(directory: Path):
-        (directory / "meta").mkdir(parents=True, exist_ok=True)
-        (directory / "data").mkdir(exist_ok=True)
-        (directory / "meta" / "info.json").write_text(text)
-        (directory / "data" / f"{text}.parquet").write_text(text)
-
-    return write
-
-
-def test_commit_swaps_in_a_complete_copy_and_leaves_old_files_untouched(tmp_path):
-    root = tmp_path / "ds"
-    commit_episode(root, _write("one"))
-    first = root / "data" / "one.parquet"
-    inode = os.stat(first).st_ino
-    commit_episode(root, _write("two"))
-    assert (root / "meta" / "info.json").read_text() == "two"
-    assert first.read_text() == "one" and os.stat(first).st_ino == inode  # hard-linked, not rewritten
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]  # no staging left
-
-
-def test_a_crash_while_writing_leaves_the_dataset_as_it_was(tmp_path):
-    root = tmp_path / "ds"
-    commit_episode(root, _write("one"))
-
-    def crash(directory: Path):
-        (directory / "meta" / "info.json").write_text("half written")
-        raise RuntimeError("killed")
-
-    with pytest.raises(RuntimeError):
-        commit_episode(root, crash)
-    assert (root / "meta" / "info.json").read_text() == "one"
-    recover_dataset(root)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
-
-
-def test_recover_rolls_back_a_swap_interrupted_between_renames(tmp_path):
-    root = tmp_path / "ds"
-    commit_episode(root, _write("one"))
-    os.rename(root, tmp_path / ".ds.previous")  # as if killed right after the first rename
-    (tmp_path / ".ds.staging").mkdir()
-    recover_dataset(root)
-    assert (root / "meta" / "info.json").read_text() == "one"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]

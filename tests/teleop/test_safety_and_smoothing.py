@@ -1,7 +1,11 @@
 import numpy as np
 import pytest
 
-from lerobot_hemidiff.teleop.safety import LeaderFollowerMismatchError, StartRamp, check_alignment
+from lerobot_hemidiff.teleop.safety import (
+    LeaderFollowerMismatchError,
+    StartRamp,
+    check_alignment,
+)
 from lerobot_hemidiff.teleop.smoothing import ExponentialSmoother
 
 

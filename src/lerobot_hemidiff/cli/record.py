@@ -11,18 +11,17 @@ Controls (`--controls=keyboard`, single keys in the terminal): `s` start an epis
 ends, and is saved, when the env terminates or truncates. `--controls=auto` starts every episode at once and
 saves it when the env ends it (unsuccessful ones only with `--save_failed=true`).
 
-Crash safety: an episode is buffered in memory and committed all at once. The commit writes into a staging copy of
-the dataset (existing data and video files hard-linked, metadata copied) and swaps it in with two renames, with
-SIGINT held off; at start-up a leftover staging copy is deleted and an interrupted swap is rolled back. A crash,
-SIGKILL or Ctrl-C therefore never touches the episodes already saved. Running again on the same `--root` appends.
+Crash safety: an episode is buffered in memory while it is recorded, so the dataset on disk is not touched until
+it is saved; the save itself goes through `DemoWriter` (one finalised LeRobot session per episode plus a journal
+that rolls back a save killed half-way the next time the dataset is opened) with Ctrl-C held off. A crash, SIGKILL
+or Ctrl-C therefore never damages the episodes already saved. Running again on the same `--root` appends, and
+continues the reset seeds after the attempts already journaled.
 """
 
 import contextlib
 import copy
 import logging
-import os
 import select
-import shutil
 import signal
 import sys
 import tempfile
@@ -32,14 +31,20 @@ import tty
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import draccus
 import numpy as np
 from lerobot.teleoperators.config import TeleoperatorConfig
 
+from lerobot_hemidiff.dataset_writer import DemoWriter
 from lerobot_hemidiff.teleop.config_bi_gello import BIMANUAL_ACTION_NAMES
-from lerobot_hemidiff.teleop.safety import DEFAULT_MAX_START_DELTA, DEFAULT_RAMP_STEPS, StartRamp, check_alignment
+from lerobot_hemidiff.teleop.safety import (
+    DEFAULT_MAX_START_DELTA,
+    DEFAULT_RAMP_STEPS,
+    StartRamp,
+    check_alignment,
+)
 from lerobot_hemidiff.teleop.virtual_gello import VirtualGello, VirtualGelloConfig
 
 logger = logging.getLogger(__name__)
@@ -208,65 +213,17 @@ def start_leader(teleop, follower: np.ndarray) -> StartRamp | None:
         return StartRamp(follower, DEFAULT_RAMP_STEPS)
 
 
-# ------------------------------------------------------------------------------------------------- atomic commit
-def _staging_paths(root: Path) -> tuple[Path, Path]:
-    return root.with_name(f".{root.name}.staging"), root.with_name(f".{root.name}.previous")
-
-
-def recover_dataset(root: Path) -> None:
-    """Undo whatever an interrupted commit left: drop the staging copy, roll back a half-done swap."""
-    staging, previous = _staging_paths(root)
-    if previous.exists():
-        if root.exists():
-            shutil.rmtree(previous)  # the swap completed; only the clean-up was interrupted
-        else:
-            os.rename(previous, root)  # interrupted between the two renames: the old dataset is whole
-            logger.warning(f"Rolled back an interrupted save: {root} is as it was before it.")
-    if staging.exists():
-        shutil.rmtree(staging)
-
-
-def _clone(root: Path, staging: Path) -> None:
-    """Copy the dataset to `staging`, hard-linking episode data and videos (LeRobot never rewrites those files
-    when it appends: new episodes go to new files) and copying everything else (metadata is rewritten in place)."""
-
-    def link_or_copy(src: str, dst: str) -> None:
-        if Path(src).relative_to(root).parts[0] in ("data", "videos"):
-            os.link(src, dst)
-        else:
-            shutil.copy2(src, dst)
-
-    shutil.copytree(root, staging, copy_function=link_or_copy)
-
-
 @contextlib.contextmanager
-def _sigint_held() -> Iterator[None]:
-    """Defer Ctrl-C until the block ends (SIGKILL is handled by `recover_dataset`)."""
-    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+def sigint_deferred() -> Iterator[None]:
+    """Hold a Ctrl-C that arrives inside the block and raise it (KeyboardInterrupt) once the block is done."""
+    received: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, _frame: received.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
-
-
-def commit_episode(root: Path, write: Any) -> None:
-    """Run `write(staging_dir)` on a staging copy of the dataset at `root`, then swap it in.
-
-    `write` appends one episode to the (possibly new) dataset in the directory it is given and finalises it.
-    """
-    root = Path(root)
-    recover_dataset(root)
-    staging, previous = _staging_paths(root)
-    if root.exists():
-        _clone(root, staging)
-    write(staging)
-    with _sigint_held():
-        if root.exists():
-            os.rename(root, previous)
-            os.rename(staging, root)
-            shutil.rmtree(previous)
-        else:
-            os.rename(staging, root)
+        signal.signal(signal.SIGINT, previous)
+    if received:
+        raise KeyboardInterrupt
 
 
 # ------------------------------------------------------------------------------------------------- recording
@@ -313,22 +270,29 @@ def run_episode(env, teleop, controls: Controls, seed: int, max_steps: int, oper
     return Episode(frames, "save", bool(info.get("is_success", False)))
 
 
-def _append_episode(directory: Path, cfg: RecordConfig, env, episode: Episode, task: str) -> None:
-    """Append `episode` to the dataset in `directory` (created when absent) and finalise it."""
-    from lerobot_hemidiff.dataset_writer import DemoWriter
+def make_leader(cfg: RecordConfig, env, calibration_dir) -> tuple:
+    """Connect the leader: `(teleop, None, None)` for `cfg.teleop`, else a calibrated virtual GELLO
+    `(virtual.teleop, operator, virtual)` whose calibration goes to the temporary `calibration_dir`."""
+    if cfg.teleop is not None:
+        from lerobot.teleoperators.utils import make_teleoperator_from_config
 
-    writer = DemoWriter(directory, cfg.repo_id, env)
-    for obs, action in episode.frames:
-        writer.add_frame(obs, action, task)
-    writer.save_episode()
-    writer.finalize()
+        teleop = make_teleoperator_from_config(cfg.teleop)
+        teleop.connect()
+        return teleop, None, None
+    virtual = VirtualGello(cfg.virtual, Path(calibration_dir.name))
+    virtual.connect_and_calibrate()
+    operator = (
+        ScriptedOperator(env, np.random.default_rng(cfg.seed))
+        if cfg.source == "scripted"
+        else ReplayOperator(np.load(cfg.source))
+    )
+    return virtual.teleop, operator, virtual
 
 
 def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
     """Record until `cfg.num_episodes` episodes are saved or the operator quits; returns how many were saved."""
-    import gymnasium as gym
-
     import gym_bimanual  # noqa: F401  (registers the tasks)
+    import gymnasium as gym
 
     env = gym.make(
         cfg.env_id,
@@ -340,30 +304,16 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
     )
     max_steps = cfg.max_steps or env.spec.max_episode_steps
     task = cfg.task or env.unwrapped.task_description
+    writer = DemoWriter(cfg.root, cfg.repo_id, env)  # rolls back a save that a previous run did not finish
     if controls is None:
         controls = KeyboardControls() if cfg.controls == "keyboard" else AutoControls()
-    recover_dataset(cfg.root)
 
-    calibration_dir = None
-    operator = virtual = None
-    if cfg.teleop is None:
-        calibration_dir = tempfile.TemporaryDirectory(prefix="virtual_gello_")
-        virtual = VirtualGello(cfg.virtual, Path(calibration_dir.name))
-        virtual.connect_and_calibrate()
-        teleop = virtual.teleop
-        operator = (
-            ScriptedOperator(env, np.random.default_rng(cfg.seed))
-            if cfg.source == "scripted"
-            else ReplayOperator(np.load(cfg.source))
-        )
-    else:
-        from lerobot.teleoperators.utils import make_teleoperator_from_config
-
-        teleop = make_teleoperator_from_config(cfg.teleop)
-        teleop.connect()
+    calibration_dir = tempfile.TemporaryDirectory(prefix="virtual_gello_") if cfg.teleop is None else None
+    teleop, operator, virtual = make_leader(cfg, env, calibration_dir)
     fps = None if virtual is not None else env.unwrapped.control_hz
 
-    saved = attempt = 0
+    saved = 0
+    attempt = len(writer.saved_info) + len(writer.discarded_info)
     try:
         while saved < cfg.num_episodes:
             command = controls.poll(recording=False)
@@ -374,24 +324,31 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
             while True:  # re-record loops back here
                 seed = cfg.seed + attempt
                 attempt += 1
-                print(f"Recording episode {saved} (seed {seed})...", flush=True)
+                print(f"Recording episode {writer.num_episodes} (seed {seed})...", flush=True)
                 episode = run_episode(env, teleop, controls, seed, max_steps, operator, virtual, fps)
+                info = {"seed": seed, "success": episode.success, "source": "virtual_gello" if virtual else "teleop"}
                 if episode.outcome != "rerecord":
                     break
+                writer.discard_episode(info)
                 print("Re-recording.", flush=True)
             keep = episode.outcome == "save" and (cfg.controls != "auto" or episode.success or cfg.save_failed)
             if keep and len(episode.frames) < 2:
                 print(f"Not saving a {len(episode.frames)}-frame episode (at least 2 frames are needed).", flush=True)
                 keep = False
             if keep:
-                commit_episode(cfg.root, lambda d, e=episode: _append_episode(d, cfg, env, e, task))
+                with sigint_deferred():
+                    for obs, action in episode.frames:
+                        writer.add_frame(obs, action, task)
+                    writer.save_episode(info)
                 saved += 1
                 print(f"Saved episode with {len(episode.frames)} frames ({saved}/{cfg.num_episodes}).", flush=True)
             else:
+                writer.discard_episode(info)
                 print(f"Dropped the episode ({episode.outcome}, success={episode.success}).", flush=True)
             if episode.outcome == "quit":
                 break
     finally:
+        writer.finalize()
         if teleop.is_connected:
             teleop.disconnect()
         if isinstance(controls, KeyboardControls):
@@ -414,7 +371,6 @@ def main(args: list[str] | None = None) -> int:
     try:
         saved = record(cfg)
     except KeyboardInterrupt:
-        recover_dataset(cfg.root)
         print("Interrupted: episodes saved before this one are intact.", file=sys.stderr)
         return 130
     print(f"{saved} episode(s) saved to {cfg.root}")

@@ -4,7 +4,14 @@ Light on purpose: `dynamixel-sdk` is needed only when a leader connects to real 
 """
 
 from .bi_gello import BiGello, Gello
-from .config_bi_gello import ARM_JOINT_NAMES, ARM_MOTOR_NAMES, BIMANUAL_ACTION_NAMES, BiGelloConfig, GelloArmConfig, GelloConfig
+from .config_bi_gello import (
+    ARM_JOINT_NAMES,
+    ARM_MOTOR_NAMES,
+    BIMANUAL_ACTION_NAMES,
+    BiGelloConfig,
+    GelloArmConfig,
+    GelloConfig,
+)
 from .safety import LeaderFollowerMismatchError
 
 __all__ = [

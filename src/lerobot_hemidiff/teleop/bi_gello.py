@@ -14,7 +14,13 @@ from lerobot.utils.bimanual import BimanualMixin
 from lerobot.utils.decorators import check_if_already_connected, check_if_not_connected
 
 from .calibration import GelloCalibration
-from .config_bi_gello import ARM_JOINT_NAMES, ARM_MOTOR_NAMES, BiGelloConfig, GelloArmConfig, GelloConfig
+from .config_bi_gello import (
+    ARM_JOINT_NAMES,
+    ARM_MOTOR_NAMES,
+    BiGelloConfig,
+    GelloArmConfig,
+    GelloConfig,
+)
 from .safety import LeaderFollowerMismatchError, StartRamp, check_alignment
 from .smoothing import ExponentialSmoother
 

@@ -1,0 +1,114 @@
+"""hemidiff-record end to end: virtual GELLO demos into a LeRobotDataset that loads, survives kills, appends."""
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_hemidiff.cli.record import RecordConfig, ScriptedControls, record
+from lerobot_hemidiff.dataset_writer import DemoWriter
+
+REPO = "local/gym_bimanual_teleop"
+SMALL = {"image_size": [48, 64], "num_points": 64}
+START_POSE = np.array([0, -0.96, 1.16, 0, -0.3, 0, 1] * 2, dtype=np.float32)  # the tasks' reset pose
+
+
+def load(root: Path) -> LeRobotDataset:
+    return LeRobotDataset(REPO, root=root)
+
+
+def test_two_virtual_gello_episodes_with_every_modality_load(tmp_path):
+    root = tmp_path / "ds"
+    assert record(RecordConfig(root=root, num_episodes=2, controls="auto", **SMALL)) == 2
+    ds = load(root)
+    assert ds.num_episodes == 2
+    item = ds[0]
+    expected = {
+        "observation.state": (14,),
+        "observation.images.top": (3, 48, 64),
+        "observation.images.left_wrist": (3, 48, 64),
+        "observation.images.right_wrist": (3, 48, 64),
+        "observation.pointcloud": (64, 6),
+        "observation.tactile": (16, 16, 4),
+        "observation.semantic": (64, 6),
+        "action": (14,),
+    }
+    assert {k: tuple(item[k].shape) for k in expected} == expected
+    assert item["task"].startswith("Grasp both handles of the tray")
+    actions = np.stack([ds[i]["action"].numpy() for i in range(len(ds))])
+    states = np.stack([ds[i]["observation.state"].numpy() for i in range(len(ds))])
+    assert np.isfinite(actions).all() and actions[:, [6, 13]].min() >= 0 and actions[:, [6, 13]].max() <= 1
+    # the leader drove the follower: each next state moves toward the action sent
+    assert np.abs(actions[:-1] - states[1:]).mean() < np.abs(actions[:-1] - states[:-1]).mean()
+    infos = DemoWriter(root, REPO, _state_env()).saved_info
+    assert [i["success"] for i in infos] == [True, True] and infos[0]["source"] == "virtual_gello"
+
+
+def _state_env():
+    import gym_bimanual  # noqa: F401
+    import gymnasium as gym
+
+    return gym.make("gym_bimanual/LiftTray-v0", modalities=())
+
+
+def test_rerecord_discard_quit_and_append(tmp_path):
+    root = tmp_path / "ds"
+    cfg = RecordConfig(root=root, num_episodes=5, modalities=[], controls="keyboard")
+    keys = ["start", None, None, "rerecord", None, None, None, "save", "start", None, "discard", "quit"]
+    assert record(cfg, controls=ScriptedControls(keys)) == 1
+    ds = load(root)
+    assert (ds.num_episodes, len(ds)) == (1, 3)  # the re-recorded attempt's 3 steps, not the first attempt's 2
+    writer = DemoWriter(root, REPO, _state_env())
+    assert [i["seed"] for i in writer.saved_info] == [1] and [i["seed"] for i in writer.discarded_info] == [0, 2]
+    writer.finalize()
+
+    # a second session on the same root appends, continuing the seeds
+    assert record(RecordConfig(root=root, num_episodes=1, modalities=[], controls="auto")) == 1
+    assert load(root).num_episodes == 2
+    assert [i["seed"] for i in DemoWriter(root, REPO, _state_env()).saved_info] == [1, 3]
+
+
+def _start_recorder(root: Path, trajectory: Path) -> subprocess.Popen:
+    cmd = [
+        sys.executable, "-m", "lerobot_hemidiff.cli.record", f"--root={root}", "--num_episodes=3",
+        "--controls=auto", "--save_failed=true", f"--source={trajectory}", "--max_steps=10",
+        "--modalities=[rgb,tactile]", "--cameras=[top]", "--image_size=[48,64]",
+    ]  # fmt: skip
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path, sig):
+    trajectory = tmp_path / "hold.npy"
+    np.save(trajectory, np.tile(START_POSE, (4, 1)))  # a replayed operator holding the start pose
+    root = tmp_path / "ds"
+    proc = _start_recorder(root, trajectory)
+    lines = []
+    try:
+        for line in proc.stdout:
+            lines.append(line)
+            if "Recording episode 2" in line:
+                proc.send_signal(sig)
+                break
+        code = proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert any("(2/3)" in line for line in lines), "".join(lines[-20:])
+    assert code == (-signal.SIGKILL if sig == signal.SIGKILL else 130)
+    ds = load(root)
+    assert (ds.num_episodes, len(ds)) == (2, 20)
+    assert tuple(ds[19]["observation.images.top"].shape) == (3, 48, 64)
+
+    if sig == signal.SIGINT:
+        return
+    # the next run appends to the two intact episodes
+    proc = _start_recorder(root, trajectory)
+    out, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 0, out[-3000:]
+    assert load(root).num_episodes == 5
