@@ -3,6 +3,7 @@ the composed checkpoint through lerobot-train leaves every expert bitwise unchan
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -150,6 +151,8 @@ def test_cli_reports_bad_arguments_as_errors(experts, tmp_path, capsys):
         (["--expert", "rgb"], "--expert must be NAME=PATH"),
         (["--expert", f"rgb={experts['rgb'][1]}", "--expert", f"tactile={tmp_path}"], "missing config.json"),
         (["--expert", f"rgb={experts['rgb'][1]}"], "at least two"),
+        (["--share-stats", str(tmp_path)], "at least two dataset roots"),
+        (["--share-stats", str(tmp_path), str(tmp_path)], "has no meta/stats.json"),
         (["--expert", f"rgb={experts['rgb'][1]}", "--expert", f"tactile={experts['tactile'][1]}",
           "--fixed-weights", "1", "0"], "--fixed-weights needs --router-mode fixed"),
         (["--expert", f"rgb={experts['rgb'][1]}", "--expert", f"tactile={experts['tactile'][1]}",
@@ -183,10 +186,35 @@ def test_router_only_training_through_lerobot_train_leaves_experts_bitwise_uncha
     expert_keys = [k for k in before if ".experts." in k]
     assert expert_keys and all(torch.equal(before[k], after[k]) for k in expert_keys)
     assert any(not torch.equal(before[k], after[k]) for k in before if k.startswith("model.router."))
-    # lerobot-train re-reads the normalisation from the router dataset: the same statistics here, as required.
+    # lerobot-train replaces the checkpoint's statistics by the router dataset's meta/stats.json (unguarded): equal up
+    # to the guard's float rounding here because the experts were trained with that dataset's statistics.
     trained = HemiDiffPolicy.from_pretrained(trained_dir)
     pre, _ = make_pre_post_processors(trained.config, pretrained_path=str(trained_dir))
     source, _ = make_pre_post_processors(trained.config, pretrained_path=str(composed))
     saved, composed_stats = (next(s for s in p.steps if type(s).__name__ == "NormalizerProcessorStep").state_dict()
                              for p in (pre, source))
-    assert torch.equal(saved["action.min"], composed_stats["action.min"])
+    assert all(torch.allclose(saved[k], v, atol=1e-6) for k, v in composed_stats.items())
+
+
+def test_share_stats_makes_experts_from_different_datasets_composable(dataset, tmp_path):
+    other = write_tiny_dataset(tmp_path / "other", seed=1)
+    roots = [tmp_path / "a", other]
+    shutil.copytree(dataset[0], roots[0])
+    own = [LeRobotDatasetMetadata("local/tiny", root=r).stats for r in roots]
+    make_expert(tmp_path / "rgb", dataset, "rgb", seed=1, stats=own[0])
+    make_expert(tmp_path / "tactile", dataset, "tactile", seed=2, stats=own[1])
+    with pytest.raises(ValueError, match="differ in action normalisation"):
+        compose([("rgb", tmp_path / "rgb"), ("tactile", tmp_path / "tactile")], tmp_path / "c")
+
+    main(["--share-stats", *map(str, roots)])
+    shared = [LeRobotDatasetMetadata("local/tiny", root=r).stats for r in roots]
+    for key in ("action", "observation.state", "observation.tactile"):
+        assert torch.allclose(torch.as_tensor(shared[0][key]["max"]), torch.as_tensor(shared[1][key]["max"]))
+    low = torch.minimum(torch.as_tensor(own[0]["action"]["min"]), torch.as_tensor(own[1]["action"]["min"]))
+    assert torch.all(torch.as_tensor(shared[0]["action"]["min"]) <= low + 1e-6)
+    assert (roots[1] / "meta" / "stats.unshared.json").exists()
+    make_expert(tmp_path / "rgb", dataset, "rgb", seed=1, stats=shared[0])
+    make_expert(tmp_path / "tactile", dataset, "tactile", seed=2, stats=shared[1])
+    composed = HemiDiffPolicy.from_pretrained(
+        compose([("rgb", tmp_path / "rgb"), ("tactile", tmp_path / "tactile")], tmp_path / "c"))
+    assert composed.expert_names == ["rgb", "tactile"]

@@ -13,6 +13,11 @@ the keys they read, the requested router), one model.safetensors (each expert's 
 when it has one, in both `model.experts.i` and `ema_model.experts.i`; a freshly initialised router) and pipelines
 whose normaliser statistics are the union of the sources'. Train the router afterwards with
 `lerobot-train --policy.path=OUT --policy.train_router_only=true ...` on data carrying every modality.
+
+lerobot-train normalises with the training dataset's `meta/stats.json` (also under `--policy.path`, where it replaces the
+checkpoint's statistics), so experts from different datasets compose only if those datasets share statistics:
+`hemidiff-compose --share-stats ROOT_A ROOT_B ROOT_PAIRED` writes one aggregated, guarded set into every dataset
+(keeping the original as `meta/stats.unshared.json`); run it before training any expert.
 """
 
 from __future__ import annotations
@@ -21,10 +26,14 @@ import argparse
 import copy
 import dataclasses
 import logging
+import shutil
 from pathlib import Path
 
 import torch
 from lerobot.configs.types import PolicyFeature
+from lerobot.datasets.compute_stats import aggregate_stats
+from lerobot.datasets.io_utils import load_stats, write_stats
+from lerobot.datasets.utils import STATS_PATH
 from lerobot.policies.factory import make_pre_post_processors
 from lerobot.processor import NormalizerProcessorStep, UnnormalizerProcessorStep
 from lerobot.utils.constants import ACTION, OBS_STATE
@@ -33,6 +42,7 @@ from torch import Tensor
 
 from ..configuration_hemidiff import ROUTER_MODES, ExpertSpec, HemiDiffConfig
 from ..modeling_hemidiff import HemiDiffPolicy, check_state_dict
+from ..processor_hemidiff import guard_stats
 
 logger = logging.getLogger(__name__)
 
@@ -261,19 +271,49 @@ def compose(
     return out
 
 
+def share_stats(roots: list[Path]) -> dict[str, dict]:
+    """Write the aggregate of the datasets' statistics, guarded as HemiDiff's processor guards them (default
+    `normalization_min_range`, `normalization_min_std`), into every dataset's meta/stats.json (each keeps its own keys;
+    the first original is kept as meta/stats.unshared.json). Returns the shared statistics."""
+    if len(roots) < 2:
+        raise ValueError(f"--share-stats needs at least two dataset roots, got {len(roots)}.")
+    own = []
+    for root in map(Path, roots):
+        stats = load_stats(root)
+        if stats is None:
+            raise ValueError(f"{root} has no {STATS_PATH}: not a LeRobot dataset root.")
+        own.append(stats)
+    shared = guard_stats(aggregate_stats(own), HemiDiffConfig.normalization_min_range, HemiDiffConfig.normalization_min_std)
+    for root, stats in zip(map(Path, roots), own, strict=True):
+        backup = root / STATS_PATH.replace("stats.json", "stats.unshared.json")
+        if not backup.exists():
+            shutil.copyfile(root / STATS_PATH, backup)
+        write_stats({key: shared[key] for key in stats}, root)
+    return shared
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="hemidiff-compose", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--expert", action="append", required=True, metavar="NAME=PATH",
-                        help="an expert to compose: NAME=pretrained_model directory (repeat, at least twice)")
+    task = parser.add_mutually_exclusive_group(required=True)
+    task.add_argument("--expert", action="append", metavar="NAME=PATH",
+                      help="an expert to compose: NAME=pretrained_model directory (repeat, at least twice)")
+    task.add_argument("--share-stats", nargs="+", type=Path, metavar="DATASET_ROOT",
+                      help="instead of composing: give these datasets one shared set of statistics (before training)")
     parser.add_argument("--router-mode", default="asymmetric", choices=ROUTER_MODES,
                         help="router of the composed policy (default: asymmetric, to be trained router-only)")
     parser.add_argument("--fixed-weights", type=float, nargs="+", default=[],
                         help="router_mode=fixed: N weights (both arms) or 2N (left arm's N, then right arm's N)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the router's initialisation")
-    parser.add_argument("--out", type=Path, required=True, help="output checkpoint directory")
+    parser.add_argument("--out", type=Path, help="output checkpoint directory (with --expert)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
     try:
+        if args.share_stats:
+            share_stats(args.share_stats)
+            print("\n".join(str(root / STATS_PATH) for root in args.share_stats))
+            return
+        if args.out is None:
+            raise ValueError("--out DIR is required to compose experts.")
         out = compose([parse_expert(e) for e in args.expert], args.out, args.router_mode, args.fixed_weights,
                       args.seed)
     except ValueError as err:
