@@ -111,3 +111,22 @@ def test_arms_track_a_held_target_closely(env):
     tcp_target = env.ee_poses(target)
     for arm, T in zip(robot.ARMS, tcp_target):
         assert np.linalg.norm(env.tcp_pose(arm)[:3, 3] - T[:3, 3]) < 5e-4
+
+
+def test_new_target_is_ramped_linearly_over_the_control_period(env, monkeypatch):
+    env.reset(seed=0)
+    start = robot.HOME_QPOS.copy()
+    target = start + np.array([0.3] * 6 + [-1.0] + [0.0] * 7)
+    waist = env.model.actuator(robot.ARM_JOINTS["left"][0]).id
+    seen = []
+    real_step = mujoco.mj_step
+
+    def recording_step(model, data, *args):
+        seen.append(data.ctrl[waist])
+        real_step(model, data, *args)
+
+    monkeypatch.setattr(mujoco, "mj_step", recording_step)
+    env.step(target)
+    n = env.n_substeps
+    assert len(seen) == n
+    np.testing.assert_allclose(seen, start[0] + 0.3 * np.arange(1, n + 1) / n, atol=1e-12)
