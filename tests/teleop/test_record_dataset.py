@@ -112,3 +112,25 @@ def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path,
     out, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, out[-3000:]
     assert load(root).num_episodes == 5
+
+
+@pytest.mark.slow
+def test_recorded_dataset_trains_with_lerobot_diffusion(tmp_path):
+    """lerobot's diffusion needs an image or environment state, so the tiny config has one small camera."""
+    root = tmp_path / "ds"
+    cfg = RecordConfig(root=root, num_episodes=2, controls="auto", modalities=["rgb"], cameras=["top"], **SMALL)
+    assert record(cfg) == 2
+    out_dir = tmp_path / "train"
+    cmd = [
+        Path(sys.executable).parent / "lerobot-train", "--policy.type=diffusion", f"--dataset.repo_id={REPO}",
+        f"--dataset.root={root}", "--policy.push_to_hub=false", "--policy.device=cpu",
+        "--policy.pretrained_backbone_weights=null", "--policy.use_group_norm=true", "--policy.crop_shape=null",
+        "--policy.down_dims=[16,32]", "--policy.horizon=8", "--policy.n_action_steps=4",
+        "--policy.num_train_timesteps=10", "--steps=2", "--batch_size=4", "--num_workers=0", "--save_freq=2",
+        "--log_freq=1", f"--output_dir={out_dir}", "--wandb.enable=false",
+    ]  # fmt: skip
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
+    result = subprocess.run(cmd, check=False, capture_output=True, text=True, env=env, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "step:2" in result.stdout + result.stderr
+    assert (out_dir / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
