@@ -4,14 +4,15 @@ The sampler calls ``eps = guide(sample, eps, timestep)`` at every reverse step. 
 
     eps + lambda * sqrt(1 - alphabar_k) * clip(grad_x E(x_k))
 
-with ``x_k`` the normalised noisy chunk. The sign is ``+``: with epsilon prediction the DDPM mean (and the
-DDIM update) is ``(x_k - sqrt(1 - alphabar_k) * eps) / sqrt(alpha_k)`` up to constants, so adding the
-energy gradient to ``eps`` moves the sample AGAINST the gradient, i.e. lowers E. (Eq. 9's
-``eps_coord = -grad E`` read literally as an addition to ``eps`` would raise E.) ``sqrt(1 - alphabar_k)`` is
-the usual score-to-noise scale (``eps = -sqrt(1 - alphabar_k) * score``), so the guidance acts on the
-sample with the same weight at every noise level. The gradient goes through forward kinematics only: it is
-taken w.r.t. a detached copy of the sample, never through the denoising networks. ``lambda = 0`` returns
-``eps`` itself (the same object), so sampling is exactly the unguided one.
+with ``x_k`` the normalised noisy chunk. The sign is ``+``: with epsilon prediction ``eps`` enters every
+update with a negative sign (the DDPM mean ``(x_k - beta_k / sqrt(1 - alphabar_k) * eps) / sqrt(alpha_k)``,
+DDIM's ``x_0 = (x_k - sqrt(1 - alphabar_k) * eps) / sqrt(alphabar_k)``), so adding the energy gradient to
+``eps`` moves the sample AGAINST the gradient, i.e. lowers E. (Eq. 9's ``eps_coord = -grad E`` read literally
+as an addition to ``eps`` would raise E.) ``sqrt(1 - alphabar_k)`` converts a score into noise units
+(``eps = -sqrt(1 - alphabar_k) * score``): this is classifier guidance with the log-likelihood
+``-lambda * E``. The gradient goes through forward kinematics only: it is taken w.r.t. a detached copy of
+the sample, never through the denoising networks. ``lambda = 0`` returns ``eps`` itself (the same object),
+so sampling is exactly the unguided one.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
+from diffusers.schedulers.scheduling_utils import SchedulerMixin
 from torch import nn
 
 from .energy import CoordinationEnergy, min_max_normalize
@@ -61,7 +63,7 @@ class ChunkGuide:
     """``(B, H, 3)`` reference translation per action of the chunk."""
     ref_rotation: torch.Tensor
     """``(B, H, 3, 3)`` reference rotation per action of the chunk."""
-    scheduler: object
+    scheduler: SchedulerMixin
     """The diffusers scheduler (DDPM or DDIM) the sampler steps with; read at each call, so its
     ``set_timesteps`` may come after the guide is made."""
     last_k_steps: int | None
