@@ -191,6 +191,8 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args) -> dict
 
     env_cfg = BimanualEnvConfig(task=f"{task}-v0", modalities=list(args.modalities))
     policy_cfg = PreTrainedConfig.from_pretrained(checkpoint)
+    if not hasattr(policy_cfg, "coordination_lambda"):
+        raise SystemExit(f"{type(policy_cfg).__name__} has no `coordination_lambda` field: the policy does not wire guidance yet")
     policy_cfg.pretrained_path = checkpoint
     policy_cfg.device = "cpu"
     policy_cfg.coordination_lambda = lam
