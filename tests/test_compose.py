@@ -13,6 +13,7 @@ import torch
 from helpers import random_batch, tiny_config
 from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_pre_post_processors
+from lerobot.utils.constants import IMAGENET_STATS
 from lerobot.utils.feature_utils import dataset_to_policy_features
 from safetensors.torch import load_file
 from tiny_dataset import write_tiny_dataset
@@ -30,7 +31,15 @@ def dataset(tmp_path_factory):
     root = write_tiny_dataset(tmp_path_factory.mktemp("compose") / "data")
     meta = LeRobotDatasetMetadata("local/tiny", root=root)
     features = {k: f for k, f in dataset_to_policy_features(meta.features).items() if k != "action"}
-    return root, features, meta.stats
+    return root, features, lerobot_train_stats(meta)
+
+
+def lerobot_train_stats(meta: LeRobotDatasetMetadata) -> dict:
+    """The statistics lerobot-train normalises with: the dataset's, ImageNet's for cameras (its default)."""
+    stats = {k: dict(v) for k, v in meta.stats.items()}
+    for key in meta.camera_keys:
+        stats[key].update({name: torch.tensor(value, dtype=torch.float32) for name, value in IMAGENET_STATS.items()})
+    return stats
 
 
 def make_expert(path: Path, dataset, modality: str, seed: int, stats=None, **overrides) -> HemiDiffPolicy:
@@ -193,21 +202,22 @@ def test_router_only_training_through_lerobot_train_leaves_experts_bitwise_uncha
     source, _ = make_pre_post_processors(trained.config, pretrained_path=str(composed))
     saved, composed_stats = (next(s for s in p.steps if type(s).__name__ == "NormalizerProcessorStep").state_dict()
                              for p in (pre, source))
-    assert all(torch.allclose(saved[k], v, atol=1e-6) for k, v in composed_stats.items())
+    differing = [k for k, v in composed_stats.items() if not torch.allclose(saved[k], v, atol=1e-6)]
+    assert not differing, differing
 
 
 def test_share_stats_makes_experts_from_different_datasets_composable(dataset, tmp_path):
     other = write_tiny_dataset(tmp_path / "other", seed=1)
     roots = [tmp_path / "a", other]
     shutil.copytree(dataset[0], roots[0])
-    own = [LeRobotDatasetMetadata("local/tiny", root=r).stats for r in roots]
+    own = [lerobot_train_stats(LeRobotDatasetMetadata("local/tiny", root=r)) for r in roots]
     make_expert(tmp_path / "rgb", dataset, "rgb", seed=1, stats=own[0])
     make_expert(tmp_path / "tactile", dataset, "tactile", seed=2, stats=own[1])
     with pytest.raises(ValueError, match="differ in action normalisation"):
         compose([("rgb", tmp_path / "rgb"), ("tactile", tmp_path / "tactile")], tmp_path / "c")
 
     main(["--share-stats", *map(str, roots)])
-    shared = [LeRobotDatasetMetadata("local/tiny", root=r).stats for r in roots]
+    shared = [lerobot_train_stats(LeRobotDatasetMetadata("local/tiny", root=r)) for r in roots]
     for key in ("action", "observation.state", "observation.tactile"):
         assert torch.allclose(torch.as_tensor(shared[0][key]["max"]), torch.as_tensor(shared[1][key]["max"]))
     low = torch.minimum(torch.as_tensor(own[0]["action"]["min"]), torch.as_tensor(own[1]["action"]["min"]))
