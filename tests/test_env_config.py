@@ -114,31 +114,39 @@ def write_tiny_diffusion_policy(path):
         pipeline.save_pretrained(path)
 
 
+TASKS = ["LiftTray-v0", "Handover-v0", "PegInHole-v0", "OccludedRetrieve-v0"]
+
+
 @pytest.mark.slow
-def test_lerobot_eval_runs_an_episode_on_the_bimanual_env(tmp_path):
+def test_lerobot_eval_runs_an_episode_of_each_task(tmp_path):
     write_tiny_diffusion_policy(tmp_path / "policy")
-    argv = [
-        "lerobot-eval",
-        "--env.type=bimanual",
-        "--env.task=LiftTray-v0",
-        "--env.modalities=[rgb]",
-        "--env.cameras=[top]",
-        "--env.image_size=[48,64]",
-        "--env.episode_length=4",
-        f"--policy.path={tmp_path / 'policy'}",
-        "--policy.device=cpu",
-        "--eval.n_episodes=1",
-        "--eval.batch_size=1",
-        f"--output_dir={tmp_path / 'eval'}",
+    runs = [
+        [
+            "lerobot-eval",
+            "--env.type=bimanual",
+            f"--env.task={task}",
+            "--env.modalities=[rgb]",
+            "--env.cameras=[top]",
+            "--env.image_size=[48,64]",
+            "--env.episode_length=3",
+            f"--policy.path={tmp_path / 'policy'}",
+            "--policy.device=cpu",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            f"--output_dir={tmp_path / task}",
+        ]
+        for task in TASKS
     ]
-    code = (
+    code = (  # lerobot-eval's own entry point, once per task, in one interpreter (imports are the slow part)
         "import sys, lerobot_hemidiff.env_config\n"
         "from lerobot.scripts.lerobot_eval import main\n"
-        f"sys.argv = {json.dumps(argv)}\n"
-        "main()\n"
+        f"for argv in {json.dumps(runs)}:\n"
+        "    sys.argv = argv\n"
+        "    main()\n"
     )
     env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=env)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=400, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "'n_episodes': 1" in result.stderr + result.stdout
-    assert (tmp_path / "eval" / "videos" / "bimanual_0" / "eval_episode_0.mp4").exists()
+    assert (result.stderr + result.stdout).count("End of eval") == len(TASKS)
+    for task in TASKS:
+        assert (tmp_path / task / "videos" / "bimanual_0" / "eval_episode_0.mp4").exists(), task
