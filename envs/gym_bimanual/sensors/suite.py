@@ -104,21 +104,24 @@ class SensorSuite:
     def observation_space(self) -> dict[str, gym.Space]:
         """Spaces of the selected modalities, keyed as in the observation."""
         c, n = self.config, self.config.num_points
+        # xyz lies in the crop box (or is all zeros when nothing was seen)
+        xyz_low = np.minimum(np.asarray(c.workspace_box[0], np.float32), 0)
+        xyz_high = np.maximum(np.asarray(c.workspace_box[1], np.float32), 0)
         spaces: dict[str, gym.Space] = {}
         if "rgb" in c.modalities:
             spaces["pixels"] = gym.spaces.Dict(
                 {cam: gym.spaces.Box(0, 255, (*c.image_size, 3), dtype=np.uint8) for cam in c.cameras}
             )
         if "pointcloud" in c.modalities:
-            low = np.concatenate([np.full(3, -np.inf), np.zeros(3)]).astype(np.float32)
-            high = np.concatenate([np.full(3, np.inf), np.ones(3)]).astype(np.float32)
+            low = np.concatenate([xyz_low, np.zeros(3)]).astype(np.float32)
+            high = np.concatenate([xyz_high, np.ones(3)]).astype(np.float32)
             spaces["pointcloud"] = gym.spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
         if "tactile" in c.modalities:
             shape = (RESOLUTION, RESOLUTION, len(c.finger_geoms))
             spaces["tactile"] = gym.spaces.Box(0.0, np.inf, shape, dtype=np.float32)
         if "semantic" in c.modalities:
-            low = np.concatenate([np.full(3, -np.inf), -np.ones(SEMANTIC_CHANNELS)]).astype(np.float32)
-            high = np.concatenate([np.full(3, np.inf), np.ones(SEMANTIC_CHANNELS)]).astype(np.float32)
+            low = np.concatenate([xyz_low, -np.ones(SEMANTIC_CHANNELS)]).astype(np.float32)
+            high = np.concatenate([xyz_high, np.ones(SEMANTIC_CHANNELS)]).astype(np.float32)
             spaces["semantic"] = gym.spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
         return spaces
 
@@ -168,7 +171,7 @@ class SensorSuite:
             idx = None
         else:
             idx = farthest_point_sample(xyz, n)
-            xyz_s = xyz[idx].astype(np.float32)
+            xyz_s = np.clip(xyz[idx].astype(np.float32), *np.asarray(c.workspace_box, np.float32))
         if "pointcloud" in c.modalities:
             rgb = np.zeros((n, 3), np.float32) if idx is None else np.concatenate(colours)[idx] / np.float32(255)
             out["pointcloud"] = np.concatenate([xyz_s, rgb.astype(np.float32)], axis=1)
