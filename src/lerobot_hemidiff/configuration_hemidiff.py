@@ -128,6 +128,31 @@ class HemiDiffConfig(PreTrainedConfig):
     # inference-time masking stays in distribution.
     router_modality_dropout: float = 0.1
 
+    # --- Coordination energy expert (Eq. 8-9) ---
+    # Guidance strength lambda (the paper's 1.0); 0 = unguided sampling, exactly.
+    coordination_lambda: float = 1.0
+    # Sliding window W_ref (odd) of the demonstrations' mean relative pose.
+    coordination_window: int = 5
+    # (translation, rotation) weights of the energy: squared metres and squared radians.
+    coordination_weights: tuple[float, float] = (1000.0, 50.0)
+    # Reference lookup: `time` (episode step since reset) or `proprio` (nearest demonstration proprioception).
+    coordination_mode: str = "time"
+    # Clip on the norm of each chunk's energy gradient; None = no clipping.
+    coordination_grad_clip: float | None = 100.0
+    # Guide only the last k reverse steps; None = every step.
+    coordination_last_k_steps: int | None = None
+    # MJCF or URDF of the robot for forward kinematics; None = the packaged gym_bimanual ALOHA description. Its text
+    # is stored in the checkpoint, so a trained policy carries its kinematics.
+    robot_description: str | None = None
+    # Left arm's base body/link and TCP site/body/link in the robot description.
+    left_arm_chain: tuple[str, str] = ("left/arm_mount", "left/tcp")
+    # Right arm's base body/link and TCP site/body/link in the robot description.
+    right_arm_chain: tuple[str, str] = ("right/arm_mount", "right/tcp")
+    # Action dims of the left arm's joints in chain order (grippers stay outside FK).
+    left_arm_joint_dims: list[int] = field(default_factory=lambda: list(range(0, 6)))
+    # Action dims of the right arm's joints in chain order.
+    right_arm_joint_dims: list[int] = field(default_factory=lambda: list(range(7, 13)))
+
     # --- U-Net (shared architecture of every expert; defaults sized for 2-core CPU training) ---
     # Channels of each U-Net stage (the paper's code uses (128, 256, 512)).
     down_dims: tuple[int, ...] = (64, 128, 256)
@@ -197,6 +222,8 @@ class HemiDiffConfig(PreTrainedConfig):
                 "HemiDiff composes experts at the noise level: `prediction_type` must be 'epsilon', "
                 f"got {self.prediction_type!r}."
             )
+        if self.coordination_mode not in ("time", "proprio"):
+            raise ValueError(f"`coordination_mode` must be 'time' or 'proprio', got {self.coordination_mode!r}.")
         for spec in self.experts:
             if spec.modality not in MODALITIES:
                 raise ValueError(f"Expert {spec.name!r}: unknown modality {spec.modality!r}; known: {MODALITIES}.")
@@ -281,6 +308,7 @@ class HemiDiffConfig(PreTrainedConfig):
                 f"got input features {list(self.input_features or {})}."
             )
         self._validate_arm_dims()
+        self._validate_coordination_dims()
         if self.feature_concat and self.experts and any(s.modality != "concat" for s in self.experts):
             raise ValueError("`feature_concat=true` builds one concat expert: leave `experts` empty.")
         if not self.experts:
@@ -316,6 +344,12 @@ class HemiDiffConfig(PreTrainedConfig):
                 f"`left_arm_dims` {left} and `right_arm_dims` {right} must partition the {dim} action dimensions "
                 "(grippers included)."
             )
+
+    def _validate_coordination_dims(self) -> None:
+        for name, dims, arm in (("left", self.left_arm_joint_dims, self.left_arm_dims),
+                                ("right", self.right_arm_joint_dims, self.right_arm_dims)):
+            if not set(dims) <= set(arm):
+                raise ValueError(f"`{name}_arm_joint_dims` {list(dims)} must lie in `{name}_arm_dims` {list(arm)}.")
 
     def _validate_expert(self, spec: ExpertSpec) -> None:
         features = self.input_features or {}

@@ -24,8 +24,10 @@ from torch import Tensor, nn
 
 from .composition import arm_masks, compose_noise
 from .configuration_hemidiff import HemiDiffConfig
+from .coordination import ArmChain, ChunkGuide, CoordinationGuidance
 from .ema import ema_decay, ema_update
 from .experts import ModalityExpert
+from .processor_hemidiff import guard_stats
 from .router import Router
 from .sampling import Guide, make_noise_scheduler, reverse_diffusion
 
@@ -80,9 +82,10 @@ class HemiDiffPolicy(PreTrainedPolicy):
         self.ema_model = copy.deepcopy(self.model).requires_grad_(False) if config.use_ema else None
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
         self.noise_scheduler = make_noise_scheduler(config)
+        self.coordination = build_coordination(config, dataset_stats, dataset_meta)
         self.expert_names = [spec.name for spec in config.experts]
-        self._warned_masked: set[str] = set()
-        self.guide_factory = None
+        self._warned_masked: set[str] = set()  # experts (and 'coordination') already warned about
+        self.guide_factory = coordination_guide
         self.last_info: dict = {}
         self.reset()
 
@@ -175,7 +178,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
         def predict_noise(sample: Tensor, t: Tensor) -> Tensor:
             return model.composed_noise(sample, t.expand(batch_size).to(device), conds, weights)
 
-        guide = self._make_guide(batch) if self.guide_factory is not None else None
+        guide = self.guide_factory(self, batch)
         actions = reverse_diffusion(
             self.noise_scheduler,
             predict_noise,
@@ -189,6 +192,9 @@ class HemiDiffPolicy(PreTrainedPolicy):
             "router_weights_right": weights[1].detach().cpu(),
             "expert_names": list(self.expert_names),
         }
+        if isinstance(guide, ChunkGuide) and guide.history:
+            self.last_info["coordination_energy_first_step"] = guide.history[0].energy.detach().cpu()
+            self.last_info["coordination_energy_final"] = guide.energy(actions).detach().cpu()
         start = self.config.n_obs_steps - 1
         return actions[:, start : start + self.config.n_action_steps]
 
@@ -249,9 +255,6 @@ class HemiDiffPolicy(PreTrainedPolicy):
                 self._warned_masked.add(name)
                 logger.warning("HemiDiff: expert %r masked (modality missing, non-finite or disabled).", name)
 
-    def _make_guide(self, batch: dict[str, Tensor]) -> Guide | None:
-        return self.guide_factory(self, batch)
-
     # ------------------------------------------------------------------ checkpoints
     @classmethod
     def _load_as_safetensor(cls, model: HemiDiffPolicy, model_file: str, map_location: str, strict: bool):
@@ -260,6 +263,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
             state = load_file(model_file, device=str(map_location) if map_location else "cpu")
         except Exception as err:  # safetensors raises several types for truncated or corrupt files
             raise ValueError(f"Cannot read HemiDiff checkpoint {model_file}: {err}") from err
+        model.coordination.energy.kinematics.check_description(state, "coordination.energy.kinematics.")
         check_state_dict(model.state_dict(), state, model_file)
         model.load_state_dict(state, strict=True)
         return model
@@ -268,6 +272,48 @@ class HemiDiffPolicy(PreTrainedPolicy):
         card = super().generate_model_card(*args, **kwargs)
         card.text += "\n" + describe_experts(self.config)
         return card
+
+
+def build_coordination(config: HemiDiffConfig, dataset_stats: dict | None, dataset_meta) -> CoordinationGuidance:
+    """The coordination energy expert: FK from the robot description, the action range the processor uses, and
+    (when training from a dataset) the demonstrations' reference; a checkpoint fills what is not given here."""
+    stats = guard_stats(dataset_stats, config.normalization_min_range, config.normalization_min_std) or {}
+    return CoordinationGuidance.build(
+        robot_description=config.robot_description,
+        left=ArmChain(*config.left_arm_chain, tuple(config.left_arm_joint_dims)),
+        right=ArmChain(*config.right_arm_chain, tuple(config.right_arm_joint_dims)),
+        weights=tuple(config.coordination_weights),
+        coordination_lambda=config.coordination_lambda,
+        grad_clip_norm=config.coordination_grad_clip,
+        last_k_steps=config.coordination_last_k_steps,
+        mode=config.coordination_mode,
+        window=config.coordination_window,
+        dataset=dataset_meta,
+        action_stats=stats.get(ACTION),
+        state_stats=stats.get(OBS_STATE),
+    )
+
+
+def coordination_guide(policy: HemiDiffPolicy, batch: dict[str, Tensor]) -> Guide | None:
+    """The default guidance seam: the coordination energy's guide for this chunk (None when lambda = 0)."""
+    config = policy.config
+    if config.coordination_lambda == 0:
+        return None
+    coordination = policy.coordination
+    if len(coordination.reference) == 0 or coordination.energy.action_min.numel() == 0:
+        if "coordination" not in policy._warned_masked:
+            policy._warned_masked.add("coordination")
+            logger.warning("HemiDiff: coordination guidance skipped: the policy was built without a training dataset "
+                           "(no demonstration reference or action statistics) and loaded no checkpoint holding them.")
+        return None
+    state = batch[OBS_STATE]
+    return policy.coordination.chunk_guide(
+        policy.noise_scheduler,
+        config.horizon,
+        current_step=torch.full((state.shape[0],), policy._episode_step, device=state.device),
+        proprio=state[:, -1],
+        current_action_index=config.n_obs_steps - 1,
+    )
 
 
 def describe_experts(config: HemiDiffConfig) -> str:
@@ -291,10 +337,10 @@ def check_state_dict(expected: dict[str, Tensor], loaded: dict[str, Tensor], sou
     """Raise ValueError naming missing, unexpected and mis-shaped tensors of a checkpoint."""
     missing = sorted(set(expected) - set(loaded))
     unexpected = sorted(set(loaded) - set(expected))
-    mis_shaped = sorted(
+    mis_shaped = sorted(  # an empty placeholder buffer (e.g. the demonstration reference) takes the saved size
         f"{k} (checkpoint {tuple(loaded[k].shape)}, model {tuple(expected[k].shape)})"
         for k in set(expected) & set(loaded)
-        if loaded[k].shape != expected[k].shape
+        if loaded[k].shape != expected[k].shape and expected[k].numel() > 0
     )
     problems = []
     for label, names in (("missing", missing), ("unexpected", unexpected), ("mis-shaped", mis_shaped)):

@@ -16,12 +16,14 @@ FEATURES = {
 }
 
 
-def write_tiny_dataset(root: Path, episodes: int = 2, frames: int = 20, seed: int = 0) -> Path:
-    """Smooth random trajectories; returns the dataset root."""
+def write_tiny_dataset(root: Path, episodes: int = 2, frames: int = 20, seed: int = 0, home=None) -> Path:
+    """Smooth random trajectories (around `home` joints if given); returns the dataset root."""
     dataset = LeRobotDataset.create(repo_id="local/tiny", fps=10, features=FEATURES, root=root, use_videos=False)
     rng = np.random.default_rng(seed)
     for _ in range(episodes):
         start, velocity = rng.uniform(-1, 1, 14), rng.uniform(-0.05, 0.05, 14)
+        if home is not None:
+            start = home + 0.1 * start
         for i in range(frames):
             joints = (start + velocity * i).astype(np.float32)
             dataset.add_frame(

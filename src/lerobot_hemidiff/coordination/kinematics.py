@@ -227,7 +227,8 @@ class BimanualKinematics(nn.Module):
         relative[..., 3, 3] = 1.0
         return relative
 
-    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs):
+    def check_description(self, state_dict: dict[str, torch.Tensor], prefix: str = "") -> None:
+        """Raise :class:`RobotDescriptionMismatchError` if ``state_dict`` was saved with another robot description."""
         key = prefix + "robot_description_sha256"
         if key in state_dict:
             saved = bytes(state_dict[key].cpu().tolist()).hex()
@@ -240,6 +241,9 @@ class BimanualKinematics(nn.Module):
                     f"({self.robot_description.numel()} bytes): point `robot_description` at the robot the "
                     "checkpoint was trained on (its text is stored in the checkpoint)"
                 )
+
+    def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs):
+        self.check_description(state_dict, prefix)
         super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs)
 
 
