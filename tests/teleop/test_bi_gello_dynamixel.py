@@ -10,6 +10,7 @@ import pytest
 pytest.importorskip("dynamixel_sdk")
 
 from fake_dynamixel import FakeDynamixelPort
+from gym_bimanual.robot import HOME_QPOS  # the follower's reset pose
 
 from lerobot_hemidiff.teleop import (
     BIMANUAL_ACTION_NAMES,
@@ -128,3 +129,42 @@ def test_import_is_light_without_dynamixel_sdk():
     out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+class MoveLeaderOnRetry:
+    """Controls for the recorder: start (refused: leader far away), then match the follower and start again."""
+
+    def __init__(self, ports):
+        self.ports = ports
+        self.script = ["start", "start", None, None, None, "save"]
+
+    def poll(self, recording: bool):
+        if not self.script:
+            return None if recording else "quit"
+        command = self.script.pop(0)
+        if command == "start" and len(self.script) == 4:  # the retry: the operator moved the leader first
+            put(self.ports, HOME_QPOS)
+        return command
+
+
+def test_recorder_on_bi_gello_refuses_a_far_start_then_records(ports, tmp_path, capsys):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_hemidiff.cli.record import RecordConfig, record
+
+    leader = make_leader(ports, tmp_path)  # calibrate once, as `lerobot-calibrate` would
+    leader.connect(calibrate=False)
+    calibrate_by_hand(leader, ports)
+    leader.disconnect()
+    far = HOME_QPOS.copy()
+    far[1] += 1.0  # left shoulder 1 rad away from the follower's start pose
+    put(ports, far)
+
+    cfg = RecordConfig(root=tmp_path / "ds", teleop=leader.config, modalities=[], controls="keyboard")
+    assert record(cfg, controls=MoveLeaderOnRetry(ports)) == 1
+    assert "left arm: Leader and follower differ by more than 0.8 rad: shoulder.pos off by +1.00 rad." in (
+        capsys.readouterr().out
+    )
+    ds = LeRobotDataset(cfg.repo_id, root=cfg.root)
+    assert (ds.num_episodes, len(ds)) == (1, 3)
+    np.testing.assert_allclose(ds[0]["action"].numpy(), ds[0]["observation.state"].numpy(), atol=0.01)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from gym_bimanual.robot import HOME_QPOS
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_hemidiff.cli.record import RecordConfig, ScriptedControls, record
@@ -15,7 +16,6 @@ from lerobot_hemidiff.dataset_writer import DemoWriter
 
 REPO = "local/gym_bimanual_teleop"
 SMALL = {"image_size": [48, 64], "num_points": 64}
-START_POSE = np.array([0, -0.96, 1.16, 0, -0.3, 0, 1] * 2, dtype=np.float32)  # the tasks' reset pose
 
 
 def load(root: Path) -> LeRobotDataset:
@@ -85,7 +85,7 @@ def _start_recorder(root: Path, trajectory: Path) -> subprocess.Popen:
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path, sig):
     trajectory = tmp_path / "hold.npy"
-    np.save(trajectory, np.tile(START_POSE, (4, 1)))  # a replayed operator holding the start pose
+    np.save(trajectory, np.tile(HOME_QPOS, (4, 1)))  # a replayed operator holding the start pose
     root = tmp_path / "ds"
     proc = _start_recorder(root, trajectory)
     lines = []
@@ -99,7 +99,7 @@ def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path,
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert any("(2/3)" in line for line in lines), "".join(lines[-20:])
+    assert any("Saved episode 1 " in line for line in lines), "".join(lines[-20:])
     assert code == (-signal.SIGKILL if sig == signal.SIGKILL else 130)
     ds = load(root)
     assert (ds.num_episodes, len(ds)) == (2, 20)

@@ -42,6 +42,7 @@ from lerobot_hemidiff.teleop.config_bi_gello import BIMANUAL_ACTION_NAMES
 from lerobot_hemidiff.teleop.safety import (
     DEFAULT_MAX_START_DELTA,
     DEFAULT_RAMP_STEPS,
+    LeaderFollowerMismatchError,
     StartRamp,
     check_alignment,
 )
@@ -270,6 +271,27 @@ def run_episode(env, teleop, controls: Controls, seed: int, max_steps: int, oper
     return Episode(frames, "save", bool(info.get("is_success", False)))
 
 
+def store_episode(writer: DemoWriter, episode: Episode, info: dict, task: str, keep_failed: bool) -> bool:
+    """Save an episode that ended with `save` (and succeeded, unless `keep_failed`); discard any other.
+
+    Ctrl-C during the save is deferred until it is done. Returns whether the episode was saved.
+    """
+    keep = episode.outcome == "save" and (episode.success or keep_failed)
+    if keep and len(episode.frames) < 2:
+        print(f"Not saving a {len(episode.frames)}-frame episode (at least 2 frames are needed).", flush=True)
+        keep = False
+    if not keep:
+        writer.discard_episode(info)
+        print(f"Dropped the episode ({episode.outcome}, success={episode.success}).", flush=True)
+        return False
+    with sigint_deferred():
+        for obs, action in episode.frames:
+            writer.add_frame(obs, action, task)
+        writer.save_episode(info)
+    print(f"Saved episode {writer.num_episodes - 1} with {len(episode.frames)} frames.", flush=True)
+    return True
+
+
 def make_leader(cfg: RecordConfig, env, calibration_dir) -> tuple:
     """Connect the leader: `(teleop, None, None)` for `cfg.teleop`, else a calibrated virtual GELLO
     `(virtual.teleop, operator, virtual)` whose calibration goes to the temporary `calibration_dir`."""
@@ -305,11 +327,10 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
     max_steps = cfg.max_steps or env.spec.max_episode_steps
     task = cfg.task or env.unwrapped.task_description
     writer = DemoWriter(cfg.root, cfg.repo_id, env)  # rolls back a save that a previous run did not finish
+    calibration_dir = tempfile.TemporaryDirectory(prefix="virtual_gello_") if cfg.teleop is None else None
+    teleop, operator, virtual = make_leader(cfg, env, calibration_dir)  # may prompt: before the terminal goes raw
     if controls is None:
         controls = KeyboardControls() if cfg.controls == "keyboard" else AutoControls()
-
-    calibration_dir = tempfile.TemporaryDirectory(prefix="virtual_gello_") if cfg.teleop is None else None
-    teleop, operator, virtual = make_leader(cfg, env, calibration_dir)
     fps = None if virtual is not None else env.unwrapped.control_hz
 
     saved = 0
@@ -325,26 +346,22 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
                 seed = cfg.seed + attempt
                 attempt += 1
                 print(f"Recording episode {writer.num_episodes} (seed {seed})...", flush=True)
-                episode = run_episode(env, teleop, controls, seed, max_steps, operator, virtual, fps)
+                try:
+                    episode = run_episode(env, teleop, controls, seed, max_steps, operator, virtual, fps)
+                except LeaderFollowerMismatchError as error:
+                    if cfg.controls == "auto":
+                        raise
+                    print(f"{error}\nPress s to try again.", flush=True)
+                    episode = None
+                    break
                 info = {"seed": seed, "success": episode.success, "source": "virtual_gello" if virtual else "teleop"}
                 if episode.outcome != "rerecord":
                     break
                 writer.discard_episode(info)
                 print("Re-recording.", flush=True)
-            keep = episode.outcome == "save" and (cfg.controls != "auto" or episode.success or cfg.save_failed)
-            if keep and len(episode.frames) < 2:
-                print(f"Not saving a {len(episode.frames)}-frame episode (at least 2 frames are needed).", flush=True)
-                keep = False
-            if keep:
-                with sigint_deferred():
-                    for obs, action in episode.frames:
-                        writer.add_frame(obs, action, task)
-                    writer.save_episode(info)
-                saved += 1
-                print(f"Saved episode with {len(episode.frames)} frames ({saved}/{cfg.num_episodes}).", flush=True)
-            else:
-                writer.discard_episode(info)
-                print(f"Dropped the episode ({episode.outcome}, success={episode.success}).", flush=True)
+            if episode is None:
+                continue
+            saved += store_episode(writer, episode, info, task, keep_failed=cfg.controls != "auto" or cfg.save_failed)
             if episode.outcome == "quit":
                 break
     finally:
