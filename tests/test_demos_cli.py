@@ -13,11 +13,11 @@ import torch
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-import gym_bimanual  # noqa: E402,F401
-from lerobot.datasets.lerobot_dataset import LeRobotDataset  # noqa: E402
+import gym_bimanual  # noqa: F401
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_hemidiff.cli.demos import main  # noqa: E402
-from lerobot_hemidiff.dataset_writer import DemoWriter  # noqa: E402
+from lerobot_hemidiff.cli.demos import main
+from lerobot_hemidiff.dataset_writer import DemoWriter
 
 
 def load(root, repo_id="local/LiftTray-v0"):
@@ -25,7 +25,20 @@ def load(root, repo_id="local/LiftTray-v0"):
 
 
 def test_state_only_demos_load_with_the_documented_features(tmp_path, capsys):
-    assert main(["--task", "LiftTray-v0", "--episodes", "2", "--root", str(tmp_path / "ds"), "--modalities"]) == 0
+    assert (
+        main(
+            [
+                "--task",
+                "LiftTray-v0",
+                "--episodes",
+                "2",
+                "--root",
+                str(tmp_path / "ds"),
+                "--modalities",
+            ]
+        )
+        == 0
+    )
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["episodes_in_dataset"] == 2 and summary["expert_success_rate"] == 1.0
     ds = load(tmp_path / "ds")
@@ -64,8 +77,38 @@ def test_all_modalities_are_written_with_their_shapes(tmp_path):
 
 def test_rerun_appends_and_skips_seeds_already_done(tmp_path, capsys):
     root = str(tmp_path / "ds")
-    assert main(["--task", "LiftTray-v0", "--episodes", "1", "--root", root, "--modalities", "--seed", "5"]) == 0
-    assert main(["--task", "LiftTray-v0", "--episodes", "3", "--root", root, "--modalities", "--seed", "5"]) == 0
+    assert (
+        main(
+            [
+                "--task",
+                "LiftTray-v0",
+                "--episodes",
+                "1",
+                "--root",
+                root,
+                "--modalities",
+                "--seed",
+                "5",
+            ]
+        )
+        == 0
+    )
+    assert (
+        main(
+            [
+                "--task",
+                "LiftTray-v0",
+                "--episodes",
+                "3",
+                "--root",
+                root,
+                "--modalities",
+                "--seed",
+                "5",
+            ]
+        )
+        == 0
+    )
     writer = DemoWriter(root, "local/LiftTray-v0", gym.make("gym_bimanual/LiftTray-v0", modalities=()))
     assert [i["seed"] for i in writer.saved_info] == [5, 6, 7]
     assert load(root).num_episodes == 3
@@ -75,13 +118,43 @@ def test_options_that_do_not_match_the_existing_dataset_are_refused(tmp_path):
     root = str(tmp_path / "ds")
     assert main(["--task", "LiftTray-v0", "--episodes", "1", "--root", root, "--modalities"]) == 0
     with pytest.raises(ValueError, match="different features"):
-        main(["--task", "LiftTray-v0", "--episodes", "2", "--root", root, "--modalities", "tactile"])
+        main(
+            [
+                "--task",
+                "LiftTray-v0",
+                "--episodes",
+                "2",
+                "--root",
+                root,
+                "--modalities",
+                "tactile",
+            ]
+        )
     with pytest.raises(SystemExit, match="unknown task 'Juggle-v0'"):
-        main(["--task", "Juggle-v0", "--episodes", "1", "--root", str(tmp_path / "other")])
+        main(
+            [
+                "--task",
+                "Juggle-v0",
+                "--episodes",
+                "1",
+                "--root",
+                str(tmp_path / "other"),
+            ]
+        )
     (tmp_path / "junk").mkdir()
     (tmp_path / "junk" / "notes.txt").write_text("x")
     with pytest.raises(ValueError, match="holds no LeRobot dataset"):
-        main(["--task", "LiftTray-v0", "--episodes", "1", "--root", str(tmp_path / "junk"), "--modalities"])
+        main(
+            [
+                "--task",
+                "LiftTray-v0",
+                "--episodes",
+                "1",
+                "--root",
+                str(tmp_path / "junk"),
+                "--modalities",
+            ]
+        )
 
 
 CRASH_SCRIPT = """
@@ -102,7 +175,13 @@ os._exit(3)                     # ...and the process dies (no finalize, no __del
 def test_a_crash_inside_a_save_never_corrupts_saved_episodes(tmp_path):
     root = tmp_path / "ds"
     env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
-    result = subprocess.run([sys.executable, "-c", CRASH_SCRIPT, str(root)], capture_output=True, text=True, env=env)
+    result = subprocess.run(
+        [sys.executable, "-c", CRASH_SCRIPT, str(root)],
+        check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert result.returncode == 3, result.stderr[-2000:]
     assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 3  # the torn state
     writer = DemoWriter(root, "local/LiftTray-v0", gym.make("gym_bimanual/LiftTray-v0", modalities=()))
@@ -111,5 +190,18 @@ def test_a_crash_inside_a_save_never_corrupts_saved_episodes(tmp_path):
     assert ds.num_episodes == 2 and len(ds) == sum(i["steps"] for i in writer.saved_info)
     ds[len(ds) - 1]  # every saved frame reads back
     # and recording goes on from there
-    assert main(["--task", "LiftTray-v0", "--episodes", "3", "--root", str(root), "--modalities"]) == 0
+    assert (
+        main(
+            [
+                "--task",
+                "LiftTray-v0",
+                "--episodes",
+                "3",
+                "--root",
+                str(root),
+                "--modalities",
+            ]
+        )
+        == 0
+    )
     assert load(root).num_episodes == 3

@@ -38,7 +38,11 @@ def test_default_features_follow_the_interface_table():
 
 def test_features_follow_the_selected_modalities():
     cfg = BimanualEnvConfig(modalities=["tactile"], cameras=["top"])
-    assert set(env_to_policy_features(cfg)) == {"action", "observation.state", "observation.tactile"}
+    assert set(env_to_policy_features(cfg)) == {
+        "action",
+        "observation.state",
+        "observation.tactile",
+    }
     cfg = BimanualEnvConfig(modalities=["rgb"], cameras=["top"], image_size=(48, 64), num_points=128)
     assert env_to_policy_features(cfg)["observation.images.top"].shape == (3, 48, 64)
     with pytest.raises(ValueError, match="unknown modalities \\['lidar'\\]"):
@@ -68,7 +72,12 @@ def test_cli_parsing_of_choice_type_lists_and_dicts():
 
 
 def test_observations_reach_the_policy_under_exactly_the_declared_keys():
-    cfg = BimanualEnvConfig(cameras=["top", "left_wrist"], image_size=(48, 64), num_points=64, episode_length=3)
+    cfg = BimanualEnvConfig(
+        cameras=["top", "left_wrist"],
+        image_size=(48, 64),
+        num_points=64,
+        episode_length=3,
+    )
     env = make_env(cfg, n_envs=1)["bimanual"][0]
     try:
         obs, _ = env.reset(seed=[0])
@@ -144,8 +153,20 @@ def test_lerobot_eval_runs_an_episode_of_each_task(tmp_path):
         "    sys.argv = argv\n"
         "    main()\n"
     )
-    env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=400, env=env)
+    env = {
+        **os.environ,
+        "MUJOCO_GL": "egl",
+        "HF_HUB_OFFLINE": "1",
+        "OMP_NUM_THREADS": "1",
+    }
+    result = subprocess.run(
+        [sys.executable, "-c", code],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=400,
+        env=env,
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     assert (result.stderr + result.stdout).count("End of eval") == len(TASKS)
     for task in TASKS:

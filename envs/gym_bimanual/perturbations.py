@@ -31,7 +31,13 @@ import numpy as np
 
 ARM_TACTILE_CHANNELS = {"left": (0, 1), "right": (2, 3)}
 """Tactile image channels of each arm's two finger pads (``docs/interfaces.md`` channel order)."""
-MODALITY_KEYS = {"rgb": "pixels", "pointcloud": "pointcloud", "tactile": "tactile", "semantic": "semantic", "state": "agent_pos"}
+MODALITY_KEYS = {
+    "rgb": "pixels",
+    "pointcloud": "pointcloud",
+    "tactile": "tactile",
+    "semantic": "semantic",
+    "state": "agent_pos",
+}
 """Observation key of each modality ``drop_modality`` can drop."""
 
 
@@ -158,7 +164,7 @@ def parse_perturbations(config: dict | None) -> dict[str, Any]:
         elif name == "drop_modality" and isinstance(value, str):
             value = {"name": value}
         if not isinstance(value, dict):
-            raise ValueError(f"perturbation {name!r} takes a dict of settings, got {value!r}")
+            raise TypeError(f"perturbation {name!r} takes a dict of settings, got {value!r}")
         fields = {f.name for f in dataclasses.fields(KINDS[name])}
         bad = sorted(set(value) - fields)
         if bad:
@@ -198,14 +204,21 @@ def _unit(rng: np.random.Generator, dims: int = 3) -> np.ndarray:
 def _camera(model: mujoco.MjModel, name: str) -> int:
     cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
     if cam < 0:
-        raise ValueError(f"perturbation names unknown camera {name!r}; cameras: {[model.camera(i).name for i in range(model.ncam)]}")
+        raise ValueError(
+            f"perturbation names unknown camera {name!r}; cameras: {[model.camera(i).name for i in range(model.ncam)]}"
+        )
     return cam
 
 
 class Perturbations:
     """The perturbations of one environment: parse once, then call the hooks (see the module doc)."""
 
-    def __init__(self, config: dict | None, rng: np.random.Generator | int | None, default_push_body: str | None = None):
+    def __init__(
+        self,
+        config: dict | None,
+        rng: np.random.Generator | int | None,
+        default_push_body: str | None = None,
+    ):
         self.settings = parse_perturbations(config)
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
         self.default_push_body = default_push_body
@@ -220,7 +233,12 @@ class Perturbations:
         """This episode's lighting factor (after ``on_reset``)."""
 
     # ----------------------------------------------------------------------------------------------- hooks
-    def on_reset(self, model: mujoco.MjModel, data: mujoco.MjData, rng: np.random.Generator | None = None) -> None:
+    def on_reset(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        rng: np.random.Generator | None = None,
+    ) -> None:
         """Undo last episode's model edits, then draw and apply this episode's (``rng`` replaces the generator)."""
         if rng is not None:
             self.rng = rng
@@ -257,7 +275,9 @@ class Perturbations:
             if not free:
                 raise ValueError(f"push body {name!r} has no free joint: only free objects can be pushed")
             self._push_dof = int(model.jnt_dofadr[free[0]])
-            direction = np.asarray(push.direction, float) if push.direction is not None else np.append(_unit(self.rng, 2), 0.0)
+            direction = (
+                np.asarray(push.direction, float) if push.direction is not None else np.append(_unit(self.rng, 2), 0.0)
+            )
             self._push_velocity = push.speed * direction / np.linalg.norm(direction)
             self._pushed = False
 

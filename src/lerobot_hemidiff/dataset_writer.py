@@ -31,7 +31,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE, OBS_STR
 
 JOURNAL = "meta/hemidiff_journal.json"
@@ -43,7 +42,15 @@ EXTRA_OBSERVATIONS = ("pointcloud", "tactile", "semantic")
 JOINT_NAMES = [
     f"{arm}_{joint}"
     for arm in ("left", "right")
-    for joint in ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate", "gripper")
+    for joint in (
+        "waist",
+        "shoulder",
+        "elbow",
+        "forearm_roll",
+        "wrist_angle",
+        "wrist_rotate",
+        "gripper",
+    )
 ]
 """Names of the 14 state / action dimensions (ALOHA layout)."""
 
@@ -57,10 +64,18 @@ def features_for(observation_space) -> dict[str, dict]:
     names = JOINT_NAMES if dim == len(JOINT_NAMES) else None
     features = {OBS_STATE: {"dtype": "float32", "shape": (dim,), "names": names}}
     for cam, space in spaces.get("pixels", {}).items() if "pixels" in spaces else ():
-        features[f"{OBS_IMAGES}.{cam}"] = {"dtype": "image", "shape": space.shape, "names": ["height", "width", "channel"]}
+        features[f"{OBS_IMAGES}.{cam}"] = {
+            "dtype": "image",
+            "shape": space.shape,
+            "names": ["height", "width", "channel"],
+        }
     for key in EXTRA_OBSERVATIONS:
         if key in spaces:
-            features[f"{OBS_STR}.{key}"] = {"dtype": "float32", "shape": spaces[key].shape, "names": None}
+            features[f"{OBS_STR}.{key}"] = {
+                "dtype": "float32",
+                "shape": spaces[key].shape,
+                "names": None,
+            }
     features[ACTION] = {"dtype": "float32", "shape": (dim,), "names": names}
     return features
 
@@ -88,7 +103,7 @@ class DemoWriter:
     def __init__(self, root: str | Path, repo_id: str, env, robot_type: str = "bimanual_vx300s"):
         self.root = Path(root)
         self.features = features_for(env.observation_space)
-        self.fps = int(round(env.unwrapped.control_hz))
+        self.fps = round(env.unwrapped.control_hz)
         self.repo_id = repo_id
         self.robot_type = robot_type
         self._dataset = None
@@ -151,7 +166,12 @@ class DemoWriter:
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
         LeRobotDataset.create(
-            self.repo_id, self.fps, self.features, root=self.root, robot_type=self.robot_type, use_videos=False
+            self.repo_id,
+            self.fps,
+            self.features,
+            root=self.root,
+            robot_type=self.robot_type,
+            use_videos=False,
         ).finalize()
         self._commit()
 

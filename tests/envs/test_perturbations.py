@@ -4,19 +4,23 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from gym_bimanual.perturbations import Perturbations  # noqa: E402
-from gym_bimanual.sensors import SensorConfig, SensorSuite  # noqa: E402
+import mujoco
+import numpy as np
+import pytest
+from gym_bimanual.perturbations import Perturbations
+from gym_bimanual.sensors import SensorConfig, SensorSuite
 
 
 def scene() -> mujoco.MjModel:
     """Table, a light, a free cube and two cameras looking down."""
     spec = mujoco.MjSpec()
     spec.worldbody.add_light(name="key", pos=[0, 0, 2], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
-    spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.4, 0.02], pos=[0, 0, -0.02])
+    spec.worldbody.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.6, 0.4, 0.02],
+        pos=[0, 0, -0.02],
+    )
     spec.worldbody.add_camera(name="top", pos=[0, 0, 1.0], xyaxes=[1, 0, 0, 0, 1, 0], fovy=40)
     spec.worldbody.add_camera(name="side", pos=[0, -1.0, 0.5], xyaxes=[1, 0, 0, 0, 0.5, 1], fovy=45)
     cube = spec.worldbody.add_body(name="cube", pos=[0, 0, 0.03])
@@ -55,7 +59,10 @@ def assert_unchanged(before, after, except_keys):
 def test_occlusion_paints_only_the_patch_of_one_camera():
     obs = fake_obs()
     original = fake_obs()
-    p, out = perturbed({"occlusion_patch": {"camera": "top", "size": 0.25, "color": [255, 0, 255]}}, obs)
+    p, out = perturbed(
+        {"occlusion_patch": {"camera": "top", "size": 0.25, "color": [255, 0, 255]}},
+        obs,
+    )
     mask = p.excluded_pixels((96, 128))["top"]
     assert mask.sum() == 24 * 32
     assert np.all(out["pixels"]["top"][mask] == [255, 0, 255])
@@ -78,12 +85,15 @@ def test_occluded_pixels_leave_the_point_cloud():
     p.on_reset(model, data)
     mujoco.mj_forward(model, data)
     box = ((-0.5, -0.4, -0.01), (0.5, 0.4, 0.5))
-    suite = SensorSuite(model, SensorConfig(cameras=("top",), modalities=("pointcloud",), workspace_box=box))
+    suite = SensorSuite(
+        model,
+        SensorConfig(cameras=("top",), modalities=("pointcloud",), workspace_box=box),
+    )
     clean = suite.observe(model, data)["pointcloud"]
     occluded = suite.observe(model, data, excluded_pixels=p.excluded_pixels((96, 128)))["pointcloud"]
     suite.close()
     # the patch covers image columns 64..128 and rows 24..72: world x > 0 and |y| < ~0.09 for this camera
-    hidden = lambda c: (c[:, 0] > 0.01) & (np.abs(c[:, 1]) < 0.08)  # noqa: E731
+    hidden = lambda c: (c[:, 0] > 0.01) & (np.abs(c[:, 1]) < 0.08)
     assert hidden(clean).sum() > 10
     assert hidden(occluded).sum() == 0
 
@@ -94,10 +104,20 @@ def test_tactile_failure_touches_only_that_arms_two_channels():
     assert not out["tactile"][..., :2].any()
     np.testing.assert_array_equal(out["tactile"][..., 2:], obs["tactile"][..., 2:])
     assert_unchanged(obs, out, except_keys=("tactile",))
-    _, noisy = perturbed({"tactile_failure": {"arm": "right", "mode": "noise", "noise_mm": 2.0}}, obs, seed=3)
+    _, noisy = perturbed(
+        {"tactile_failure": {"arm": "right", "mode": "noise", "noise_mm": 2.0}},
+        obs,
+        seed=3,
+    )
     np.testing.assert_array_equal(noisy["tactile"][..., :2], obs["tactile"][..., :2])
-    assert np.all(noisy["tactile"][..., 2:] >= 0) and not np.allclose(noisy["tactile"][..., 2:], obs["tactile"][..., 2:])
-    _, again = perturbed({"tactile_failure": {"arm": "right", "mode": "noise", "noise_mm": 2.0}}, obs, seed=3)
+    assert np.all(noisy["tactile"][..., 2:] >= 0) and not np.allclose(
+        noisy["tactile"][..., 2:], obs["tactile"][..., 2:]
+    )
+    _, again = perturbed(
+        {"tactile_failure": {"arm": "right", "mode": "noise", "noise_mm": 2.0}},
+        obs,
+        seed=3,
+    )
     np.testing.assert_array_equal(noisy["tactile"], again["tactile"])
 
 
@@ -123,11 +143,22 @@ def test_viewpoint_shift_moves_one_camera_by_the_set_amount_without_accumulating
     model = scene()
     data = mujoco.MjData(model)
     top, side = model.camera("top").id, model.camera("side").id
-    pos0, quat0, side0 = model.cam_pos[top].copy(), model.cam_quat[top].copy(), model.cam_pos[side].copy()
+    pos0, quat0, side0 = (
+        model.cam_pos[top].copy(),
+        model.cam_quat[top].copy(),
+        model.cam_pos[side].copy(),
+    )
     for seed in (0, 1):  # a fresh instance per episode, as the environment makes them
-        Perturbations({"viewpoint_shift": {"camera": "top", "translation": 0.03, "rotation_deg": 3.0}}, seed).on_reset(
-            model, data
-        )
+        Perturbations(
+            {
+                "viewpoint_shift": {
+                    "camera": "top",
+                    "translation": 0.03,
+                    "rotation_deg": 3.0,
+                }
+            },
+            seed,
+        ).on_reset(model, data)
         assert np.linalg.norm(model.cam_pos[top] - pos0) == pytest.approx(0.03)
         angle = 2 * np.degrees(np.arccos(min(1.0, abs(float(model.cam_quat[top] @ quat0)))))
         assert angle == pytest.approx(3.0, abs=1e-6)
@@ -140,7 +171,11 @@ def test_lighting_changes_brightness_not_geometry():
     model = scene()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    config = SensorConfig(cameras=("top",), modalities=("rgb", "pointcloud"), workspace_box=((-1, -1, -0.01), (1, 1, 1)))
+    config = SensorConfig(
+        cameras=("top",),
+        modalities=("rgb", "pointcloud"),
+        workspace_box=((-1, -1, -0.01), (1, 1, 1)),
+    )
     suite = SensorSuite(model, config)
     clean = suite.observe(model, data)
     p = Perturbations({"lighting": {"brightness": [0.3, 0.5]}}, 0)

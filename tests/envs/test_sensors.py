@@ -4,15 +4,14 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-
-from gym_bimanual import robot  # noqa: E402
-from gym_bimanual.sensors import SensorConfig, SensorSuite  # noqa: E402
-from gym_bimanual.sensors.cameras import CameraRig  # noqa: E402
-from gym_bimanual.sensors.pointcloud import farthest_point_sample  # noqa: E402
-from gym_bimanual.sensors.semantic import class_embedding  # noqa: E402
+import mujoco
+import numpy as np
+import pytest
+from gym_bimanual import robot
+from gym_bimanual.sensors import SensorConfig, SensorSuite
+from gym_bimanual.sensors.cameras import CameraRig
+from gym_bimanual.sensors.pointcloud import farthest_point_sample
+from gym_bimanual.sensors.semantic import class_embedding
 
 BOX = ((-0.45, -0.35, -0.01), (0.45, 0.35, 0.6))
 CUBE_TOP = 0.08
@@ -22,7 +21,12 @@ def table_scene(with_cube: bool = False) -> mujoco.MjModel:
     """A table (top at z = 0) seen by a camera looking straight down from 1 m, optionally with a cube."""
     spec = mujoco.MjSpec()
     spec.worldbody.add_light(pos=[0, 0, 2], dir=[0, 0, -1])
-    spec.worldbody.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.6, 0.4, 0.02], pos=[0, 0, -0.02])
+    spec.worldbody.add_geom(
+        name="table",
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.6, 0.4, 0.02],
+        pos=[0, 0, -0.02],
+    )
     spec.worldbody.add_camera(name="top", pos=[0, 0, 1.0], xyaxes=[1, 0, 0, 0, 1, 0], fovy=40)
     if with_cube:
         cube = spec.worldbody.add_body(name="cube", pos=[0.1, 0.05, CUBE_TOP / 2])
@@ -120,9 +124,15 @@ def test_semantic_points_share_the_cloud_xyz_and_carry_class_embeddings():
     obs = observe(table_scene(with_cube=True), modalities=("pointcloud", "semantic"))
     np.testing.assert_array_equal(obs["semantic"][:, :3], obs["pointcloud"][:, :3])
     on_table = np.abs(obs["semantic"][:, 2]) < 1e-3
-    np.testing.assert_allclose(obs["semantic"][on_table, 3:], np.tile(class_embedding("world"), (on_table.sum(), 1)))
+    np.testing.assert_allclose(
+        obs["semantic"][on_table, 3:],
+        np.tile(class_embedding("world"), (on_table.sum(), 1)),
+    )
     on_cube = np.abs(obs["semantic"][:, 2] - CUBE_TOP) < 1e-3
-    np.testing.assert_allclose(obs["semantic"][on_cube, 3:], np.tile(class_embedding("cube"), (on_cube.sum(), 1)))
+    np.testing.assert_allclose(
+        obs["semantic"][on_cube, 3:],
+        np.tile(class_embedding("cube"), (on_cube.sum(), 1)),
+    )
 
 
 def test_config_rejects_bad_input():

@@ -73,7 +73,13 @@ class CameraRig:
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
 
     def render(
-        self, data: mujoco.MjData, camera: str, *, rgb: bool = True, depth: bool = False, segmentation: bool = False
+        self,
+        data: mujoco.MjData,
+        camera: str,
+        *,
+        rgb: bool = True,
+        depth: bool = False,
+        segmentation: bool = False,
     ) -> CameraFrame:
         """Render ``camera`` (a name) and return the requested images."""
         if camera not in self.camera_ids:
@@ -117,7 +123,9 @@ class CameraRig:
         if r._gl_context:
             rgb = None if rgb is None else np.flipud(rgb)
             depth = None if depth is None else np.flipud(depth)
-        return (None if rgb is None else np.ascontiguousarray(rgb)), (None if depth is None else np.ascontiguousarray(depth))
+        return (None if rgb is None else np.ascontiguousarray(rgb)), (
+            None if depth is None else np.ascontiguousarray(depth)
+        )
 
     def close(self) -> None:
         """Free the renderer's GL resources (explicitly: EGL teardown at interpreter exit prints errors)."""

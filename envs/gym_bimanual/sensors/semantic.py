@@ -29,7 +29,9 @@ class SemanticLabeler:
     """Maps segmentation geom ids to per-point semantic channels for one model."""
 
     def __init__(self, model: mujoco.MjModel):
-        root_names = [model.body(int(model.body_rootid[model.geom_bodyid[g]])).name or "world" for g in range(model.ngeom)]
+        root_names = [
+            model.body(int(model.body_rootid[model.geom_bodyid[g]])).name or "world" for g in range(model.ngeom)
+        ]
         self.class_names = sorted(set(root_names))
         """Class names present in the model (root bodies; the static scene is ``world``)."""
         embeddings = {name: class_embedding(name) for name in self.class_names}

@@ -24,7 +24,12 @@ import numpy as np
 
 from gym_bimanual import robot
 from gym_bimanual.sensors.cameras import CameraRig, far_plane
-from gym_bimanual.sensors.pointcloud import camera_points, farthest_point_sample, in_box, valid_pixels
+from gym_bimanual.sensors.pointcloud import (
+    camera_points,
+    farthest_point_sample,
+    in_box,
+    valid_pixels,
+)
 from gym_bimanual.sensors.semantic import SEMANTIC_CHANNELS, SemanticLabeler
 from gym_bimanual.sensors.tactile import RESOLUTION, TactileReader, attach_tactile_pads
 
@@ -58,9 +63,19 @@ class SensorConfig:
     """Draw meshes as their convex hulls (MuJoCo's collision shapes): ~10x faster than the full visual meshes."""
 
     def __post_init__(self):
-        for name in ("cameras", "image_size", "modalities", "finger_geoms", "visible_groups"):
+        for name in (
+            "cameras",
+            "image_size",
+            "modalities",
+            "finger_geoms",
+            "visible_groups",
+        ):
             object.__setattr__(self, name, tuple(getattr(self, name)))
-        object.__setattr__(self, "workspace_box", (tuple(self.workspace_box[0]), tuple(self.workspace_box[1])))
+        object.__setattr__(
+            self,
+            "workspace_box",
+            (tuple(self.workspace_box[0]), tuple(self.workspace_box[1])),
+        )
         unknown = [m for m in self.modalities if m not in MODALITIES]
         if unknown:
             raise ValueError(f"unknown modalities {unknown}; choose from {list(MODALITIES)}")
@@ -72,7 +87,9 @@ class SensorConfig:
             raise ValueError(f"num_points must be positive, got {self.num_points}")
         low, high = np.asarray(self.workspace_box[0]), np.asarray(self.workspace_box[1])
         if low.shape != (3,) or high.shape != (3,) or np.any(low >= high):
-            raise ValueError(f"workspace_box must be ((x0, y0, z0), (x1, y1, z1)) with min < max, got {self.workspace_box}")
+            raise ValueError(
+                f"workspace_box must be ((x0, y0, z0), (x1, y1, z1)) with min < max, got {self.workspace_box}"
+            )
 
 
 class SensorSuite:
@@ -126,7 +143,10 @@ class SensorSuite:
         return spaces
 
     def observe(
-        self, model: mujoco.MjModel, data: mujoco.MjData, excluded_pixels: dict[str, np.ndarray] | None = None
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        excluded_pixels: dict[str, np.ndarray] | None = None,
     ) -> dict:
         """The selected modalities for the current ``data`` (after ``mj_forward``/``mj_step``).
 
@@ -135,14 +155,20 @@ class SensorSuite:
         excluded_pixels = excluded_pixels or {}
         unknown = sorted(set(excluded_pixels) - set(self.config.cameras))
         if unknown:
-            raise ValueError(f"excluded_pixels names cameras {unknown} that are not observed {list(self.config.cameras)}")
+            raise ValueError(
+                f"excluded_pixels names cameras {unknown} that are not observed {list(self.config.cameras)}"
+            )
         c = self.config
         obs: dict = {}
         if self._uses_cameras:
             pixels, xyz, colours, geoms = {}, [], [], []
             for cam in c.cameras:
                 frame = self._rig.render(
-                    data, cam, rgb=self._want_rgb, depth=self._want_depth, segmentation=self._want_segmentation
+                    data,
+                    cam,
+                    rgb=self._want_rgb,
+                    depth=self._want_depth,
+                    segmentation=self._want_segmentation,
                 )
                 if "rgb" in c.modalities:
                     pixels[cam] = frame.rgb
@@ -176,7 +202,11 @@ class SensorSuite:
             rgb = np.zeros((n, 3), np.float32) if idx is None else np.concatenate(colours)[idx] / np.float32(255)
             out["pointcloud"] = np.concatenate([xyz_s, rgb.astype(np.float32)], axis=1)
         if "semantic" in c.modalities:
-            sem = np.zeros((n, SEMANTIC_CHANNELS), np.float32) if idx is None else self._labeler.channels(np.concatenate(geoms)[idx])
+            sem = (
+                np.zeros((n, SEMANTIC_CHANNELS), np.float32)
+                if idx is None
+                else self._labeler.channels(np.concatenate(geoms)[idx])
+            )
             out["semantic"] = np.concatenate([xyz_s, sem], axis=1)
         return out
 

@@ -171,5 +171,8 @@ class TactileReader:
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
         """Penetration depth (mm) per taxel, (16, 16, n_pads), channels last."""
-        depth = np.stack([data.sensordata[s].reshape(RESOLUTION, RESOLUTION) for s in self._slices], axis=-1)
+        depth = np.stack(
+            [data.sensordata[s].reshape(RESOLUTION, RESOLUTION) for s in self._slices],
+            axis=-1,
+        )
         return (depth * 1000.0).astype(np.float32)

@@ -24,19 +24,45 @@ from tqdm import tqdm
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="hemidiff-demos", description=__doc__.split("\n")[0])
-    p.add_argument("--task", required=True, help="task id, e.g. LiftTray-v0 (the gym_bimanual/ prefix is optional)")
-    p.add_argument("--episodes", type=int, required=True, help="episodes the dataset should hold at the end")
+    p.add_argument(
+        "--task",
+        required=True,
+        help="task id, e.g. LiftTray-v0 (the gym_bimanual/ prefix is optional)",
+    )
+    p.add_argument(
+        "--episodes",
+        type=int,
+        required=True,
+        help="episodes the dataset should hold at the end",
+    )
     p.add_argument("--root", required=True, help="dataset directory (created, or appended to)")
-    p.add_argument("--repo-id", default=None, help="dataset repo id stored in the metadata (default local/<task>)")
+    p.add_argument(
+        "--repo-id",
+        default=None,
+        help="dataset repo id stored in the metadata (default local/<task>)",
+    )
     p.add_argument("--modalities", nargs="*", default=["rgb", "pointcloud", "tactile", "semantic"])
     p.add_argument("--cameras", nargs="+", default=["top", "left_wrist", "right_wrist"])
     p.add_argument("--image-size", nargs=2, type=int, default=[96, 128], metavar=("H", "W"))
     p.add_argument("--num-points", type=int, default=512)
     p.add_argument("--fps", type=float, default=10.0, help="control rate (Hz)")
-    p.add_argument("--difficulty", default="easy", help="easy, medium, hard, or a JSON dict of difficulty fields")
-    p.add_argument("--keep-failures", action="store_true", help="also save episodes where the expert failed")
+    p.add_argument(
+        "--difficulty",
+        default="easy",
+        help="easy, medium, hard, or a JSON dict of difficulty fields",
+    )
+    p.add_argument(
+        "--keep-failures",
+        action="store_true",
+        help="also save episodes where the expert failed",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the first attempt")
-    p.add_argument("--max-attempts", type=int, default=None, help="give up after this many new attempts (3x)")
+    p.add_argument(
+        "--max-attempts",
+        type=int,
+        default=None,
+        help="give up after this many new attempts (3x)",
+    )
     args = p.parse_args(argv)
     if args.episodes <= 0:
         p.error(f"--episodes must be positive, got {args.episodes}")
@@ -44,9 +70,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 def make_env(args: argparse.Namespace):
-    import gymnasium as gym
-
     import gym_bimanual
+    import gymnasium as gym
 
     name = args.task.removeprefix("gym_bimanual/")
     env_id = f"gym_bimanual/{name}"
@@ -79,7 +104,12 @@ def record_episode(env, writer, seed: int, task: str) -> dict:
         obs, _, terminated, truncated, info = env.step(action)
         steps += 1
         if terminated or truncated:
-            return {"seed": seed, "success": bool(info["is_success"]), "steps": steps, "stage": int(info["stage"])}
+            return {
+                "seed": seed,
+                "success": bool(info["is_success"]),
+                "steps": steps,
+                "stage": int(info["stage"]),
+            }
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -95,7 +125,11 @@ def run(args: argparse.Namespace) -> dict:
     start = time.perf_counter()
     attempts = saved = successes = 0
     seed = args.seed
-    bar = tqdm(total=args.episodes, initial=min(writer.num_episodes, args.episodes), desc=f"{args.task} demos")
+    bar = tqdm(
+        total=args.episodes,
+        initial=min(writer.num_episodes, args.episodes),
+        desc=f"{args.task} demos",
+    )
     try:
         while writer.num_episodes < args.episodes and attempts < max_attempts:
             if seed in done:
