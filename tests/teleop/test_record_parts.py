@@ -91,3 +91,30 @@ def test_leader_vector_orders_keys_and_names_missing_ones():
         leader_vector({k: 0.0 for k in BIMANUAL_ACTION_NAMES[:-1]})
     with pytest.raises(ValueError, match=r"\(T, 14\)"):
         ReplayOperator(np.zeros((3, 7)))
+
+
+def test_keyboard_controls_read_single_keys_from_a_terminal():
+    import os
+    import termios
+
+    from lerobot_hemidiff.cli.record import KeyboardControls
+
+    master, slave = os.openpty()
+    with os.fdopen(slave, "r") as terminal:
+        before = termios.tcgetattr(terminal)
+        controls = KeyboardControls(terminal)
+        try:
+            assert controls.poll(recording=True) is None
+            os.write(master, b"sxEq")  # no Enter needed; unknown keys are ignored, case does not matter
+            assert [controls.poll(recording=True) for _ in range(4)] == ["start", None, "save", "quit"]
+        finally:
+            controls.close()
+        assert termios.tcgetattr(terminal) == before  # the terminal is restored
+    os.close(master)
+
+
+def test_keyboard_controls_need_a_terminal(tmp_path):
+    from lerobot_hemidiff.cli.record import KeyboardControls
+
+    with open(tmp_path / "f", "w+") as not_a_tty, pytest.raises(RuntimeError, match="--controls=auto"):
+        KeyboardControls(not_a_tty)

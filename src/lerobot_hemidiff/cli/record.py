@@ -21,6 +21,7 @@ continues the reset seeds after the attempts already journaled.
 import contextlib
 import copy
 import logging
+import os
 import select
 import signal
 import sys
@@ -126,7 +127,10 @@ class KeyboardControls:
 
     def poll(self, recording: bool) -> str | None:
         ready, _, _ = select.select([self.stream], [], [], 0.0 if recording else 0.1)
-        return KEYS.get(self.stream.read(1).lower()) if ready else None
+        if not ready:
+            return None
+        key = os.read(self.stream.fileno(), 1).decode(errors="replace")  # unbuffered: select sees what is left
+        return KEYS.get(key.lower())
 
     def close(self) -> None:
         termios.tcsetattr(self.stream, termios.TCSADRAIN, self._saved)
