@@ -38,7 +38,7 @@ GRASP_OFFSET = 0.08
 """Distance (m) of each arm's grasp point from the bar centre along the bar's x axis (left at -, right at +)."""
 BAR_CENTRE = (-0.2, 0.0)
 """Mean spawn position (m) of the bar centre."""
-TARGET_CENTRE = (0.22, 0.0)
+TARGET_CENTRE = (0.15, 0.0)
 """Mean position (m) of the target disc."""
 TARGET_RADIUS = 0.05
 LIFTED = 0.04
