@@ -6,7 +6,9 @@ Run from the repository root:
 
 For each configuration, the LiftTray scripted expert drives the env for ``--steps`` control steps (10 Hz, 50
 physics steps each); the time per ``env.step`` is split into the observation (``SensorSuite.observe``) and the
-rest (physics, control ramp, task evaluation). Then ``hemidiff-demos`` records ``--demo-episodes`` episodes per
+rest (physics, control ramp, task evaluation). Wall time and this process's CPU time (all its threads, the
+software renderer's included) are both reported: on a shared machine the wall time grows with the load of other
+processes, the CPU time much less. Then ``hemidiff-demos`` records ``--demo-episodes`` episodes per
 configuration into a temporary dataset: episodes per minute (expert + env + writing the LeRobot dataset). Writes
 ``benchmarks/results/env_speed.json`` and ``.md``.
 """
@@ -57,15 +59,16 @@ def step_cost(modalities: tuple[str, ...], steps: int) -> dict:
             return out
 
         task.sensors.observe = timed_observe
-    step_s, seed = [], 0
+    step_s, cpu_s, seed = [], [], 0
     obs, _ = env.reset(seed=seed)
     expert = make_expert(env, np.random.default_rng(seed))
     expert.reset()
     while len(step_s) < steps:
         action = expert(obs)
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         obs, _, terminated, truncated, _ = env.step(action)
         step_s.append(time.perf_counter() - start)
+        cpu_s.append(time.process_time() - cpu_start)
         if terminated or truncated:
             seed += 1
             obs, _ = env.reset(seed=seed)
@@ -77,6 +80,7 @@ def step_cost(modalities: tuple[str, ...], steps: int) -> dict:
     return {
         "step_ms_mean": round(float(step_ms.mean()), 1),
         "step_ms_median": round(float(np.median(step_ms)), 1),
+        "step_cpu_ms_median": round(float(1000 * np.median(cpu_s)), 1),
         "observe_ms_median": round(float(np.median(obs_ms)), 1),
         "steps_per_s": round(float(1000 / step_ms.mean()), 1),
     }
@@ -123,6 +127,7 @@ def main() -> None:
         row.update(demo_rate(modalities, args.demo_episodes))
         rows.append(row)
         print(json.dumps(row), flush=True)
+    machine += f", {os.getloadavg()[0]:.1f} at the end"
     command = f"MUJOCO_GL=egl .venv/bin/python benchmarks/env_speed.py --steps {args.steps} --demo-episodes {args.demo_episodes}"
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "env_speed.json").write_text(
@@ -134,12 +139,16 @@ def main() -> None:
         f"Command: `{command}`; machine: {machine}.",
         "Target: <= 50 ms per control step with all modalities.",
         "",
-        "| config | ms / step (mean) | ms / step (median) | observe ms (median) | steps / s | demo episodes / min |",
-        "|---|---|---|---|---|---|",
+        (
+            "| config | wall ms / step (mean) | wall ms / step (median) | CPU ms / step (median) "
+            "| observe wall ms (median) | steps / s (wall) | demo episodes / min |"
+        ),
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['config']} | {r['step_ms_mean']} | {r['step_ms_median']} | {r['observe_ms_median']} | "
+            f"| {r['config']} | {r['step_ms_mean']} | {r['step_ms_median']} | {r['step_cpu_ms_median']} | "
+            f"{r['observe_ms_median']} | "
             f"{r['steps_per_s']} | {r['demo_episodes_per_min']} |"
         )
     (RESULTS / "env_speed.md").write_text("\n".join(lines) + "\n")
