@@ -36,6 +36,12 @@ def test_default_features_follow_the_interface_table():
     assert {k: (tuple(f.shape), f.type) for k, f in features.items()} == expected
 
 
+def test_importing_the_bridge_does_not_import_the_envs():
+    code = "import sys, lerobot_hemidiff.env_config; print(sorted(m for m in ('gym_bimanual', 'mujoco') if m in sys.modules))"
+    result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    assert result.stdout.strip() == "[]"
+
+
 def test_features_follow_the_selected_modalities():
     cfg = BimanualEnvConfig(modalities=["tactile"], cameras=["top"])
     assert set(env_to_policy_features(cfg)) == {

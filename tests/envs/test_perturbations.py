@@ -4,6 +4,8 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import gym_bimanual  # noqa: F401  (registers the tasks)
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
@@ -219,3 +221,19 @@ def test_bad_configs_name_the_problem():
     with pytest.raises(ValueError, match="unknown camera 'nope'"):
         model = scene()
         Perturbations({"viewpoint_shift": {"camera": "nope"}}, 0).on_reset(model, mujoco.MjData(model))
+
+
+def test_through_the_env_perturbations_are_reproducible_by_seed():
+    config = {"occlusion_patch": {"camera": "top", "size": 0.4}, "tactile_failure": {"arm": "right", "mode": "noise"}}
+    env = gym.make(
+        "gym_bimanual/LiftTray-v0", cameras=("top",), image_size=(48, 64), num_points=64, perturbations=config
+    )
+    first, _ = env.reset(seed=4)
+    again, _ = env.reset(seed=4)
+    other, _ = env.reset(seed=5)
+    env.close()
+    np.testing.assert_array_equal(first["pixels"]["top"], again["pixels"]["top"])
+    np.testing.assert_array_equal(first["tactile"], again["tactile"])
+    assert not np.array_equal(first["pixels"]["top"], other["pixels"]["top"])
+    assert (first["pixels"]["top"] == 0).all(axis=-1).sum() >= round(0.4 * 48) * round(0.4 * 64)
+    assert first["tactile"][..., 2:].any() and not first["tactile"][..., :2].any()  # open grippers: only noise
