@@ -49,8 +49,6 @@ from lerobot_hemidiff.teleop.safety import (
 )
 from lerobot_hemidiff.teleop.virtual_gello import VirtualGello, VirtualGelloConfig
 
-logger = logging.getLogger(__name__)
-
 COMMANDS = ("start", "save", "rerecord", "discard", "quit")
 """What the operator can ask for; `poll` returns one of these or None."""
 

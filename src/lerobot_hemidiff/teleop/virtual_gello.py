@@ -15,6 +15,7 @@ import numpy as np
 from .bi_gello import BiGello
 from .calibration import OFFSET_STEP, GelloCalibration
 from .config_bi_gello import ARM_MOTOR_NAMES, BiGelloConfig, GelloArmConfig
+from .safety import DEFAULT_MAX_START_DELTA
 
 
 @dataclass
@@ -27,7 +28,7 @@ class VirtualGelloConfig:
     """Standard deviation of the Gaussian encoder noise, in ticks (1 tick = 2*pi/4096 rad)."""
     smoothing_alpha: float = 0.7
     """Exponential smoothing weight of the newest reading, in (0, 1]; 1 disables smoothing."""
-    max_start_delta: float = 0.8
+    max_start_delta: float = DEFAULT_MAX_START_DELTA
     """Largest leader/follower joint difference (rad) at which an episode may start."""
     ramp_steps: int = 5
     """Control steps over which the command blends from the follower's pose to the leader's."""
