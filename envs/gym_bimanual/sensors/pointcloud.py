@@ -52,20 +52,27 @@ def in_box(xyz: np.ndarray, box: tuple[tuple[float, float, float], tuple[float, 
 
 
 def voxel_thin(xyz: np.ndarray, limit: int) -> np.ndarray:
-    """Sorted indices of one point (the first) per occupied voxel, at most ``limit`` of them.
+    """Sorted indices of one point per occupied voxel (a deterministic pick), at most ``limit`` of them.
 
-    The voxel edge starts at ``sqrt(area / limit)`` (``area``: the product of the two largest extents, as for
-    points on surfaces) and grows until no more than ``limit`` voxels are occupied (a stride thins any excess left
+    The voxel edge starts at ``1.2 * sqrt(area / limit)`` (``area``: the product of the two largest extents, as for
+    points on surfaces, with a margin for what is not flat) and grows until no more than ``limit`` voxels are occupied (a stride thins any excess left
     after four rounds)."""
     if len(xyz) <= limit:
         return np.arange(len(xyz))
     origin = xyz.min(axis=0)
     extent = np.sort(np.ptp(xyz, axis=0))[::-1]
-    size = max(float(np.sqrt(extent[0] * extent[1] / limit)), 1e-4)
+    size = max(1.2 * float(np.sqrt(extent[0] * extent[1] / limit)), 1e-4)
+    offsets = xyz - origin  # >= 0, so truncation is floor
     for _ in range(4):
-        keys = np.floor((xyz - origin) / size).astype(np.int64)
-        flat = np.ravel_multi_index(keys.T, keys.max(axis=0) + 1)
-        first = np.sort(np.unique(flat, return_index=True)[1])
+        keys = (offsets * (1.0 / size)).astype(np.int64)
+        dims = keys.max(axis=0) + 1
+        flat = (keys[:, 0] * dims[1] + keys[:, 1]) * dims[2] + keys[:, 2]
+        order = np.argsort(flat)
+        ordered = flat[order]
+        new_voxel = np.empty(len(ordered), dtype=bool)
+        new_voxel[0] = True
+        np.not_equal(ordered[1:], ordered[:-1], out=new_voxel[1:])
+        first = np.sort(order[new_voxel])
         if len(first) <= limit:
             return first
         size *= 1.1 * np.sqrt(len(first) / limit)
