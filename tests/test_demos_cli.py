@@ -205,3 +205,36 @@ def test_a_crash_inside_a_save_never_corrupts_saved_episodes(tmp_path):
         == 0
     )
     assert load(root).num_episodes == 3
+
+
+@pytest.mark.slow
+def test_lerobot_train_reads_a_cli_dataset(tmp_path):
+    root = tmp_path / "ds"
+    args = ["--task", "LiftTray-v0", "--episodes", "2", "--root", str(root), "--modalities", "rgb", "pointcloud",
+            "tactile", "--cameras", "top", "--image-size", "48", "64", "--num-points", "64"]  # fmt: skip
+    assert main(args) == 0
+    train = [
+        os.path.join(os.path.dirname(sys.executable), "lerobot-train"),
+        "--dataset.repo_id=local/LiftTray-v0",
+        f"--dataset.root={root}",
+        "--policy.type=diffusion",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.use_group_norm=true",
+        "--policy.crop_shape=null",
+        "--policy.down_dims=[16,32]",
+        "--policy.horizon=8",
+        "--policy.n_action_steps=4",
+        "--steps=1",
+        "--batch_size=2",
+        "--num_workers=0",
+        "--save_checkpoint=false",
+        "--wandb.enable=false",
+        f"--output_dir={tmp_path / 'train'}",
+    ]
+    env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(train, check=False, capture_output=True, text=True, timeout=300, env=env)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "dataset.num_episodes=2" in result.stderr + result.stdout
+    assert "End of training" in result.stderr + result.stdout
