@@ -144,6 +144,52 @@ def test_config_rejects_bad_input():
         SensorSuite(table_scene(), SensorConfig(cameras=("nope",), modalities=("rgb",)))
 
 
+def test_tactile_pads_reject_bad_finger_geoms():
+    from gym_bimanual.sensors.tactile import attach_tactile_pads
+
+    spec = mujoco.MjSpec()
+    for name in ("a", "b"):
+        body = spec.worldbody.add_body(name=name, pos=[0.05 if name == "a" else -0.05, 0, 0.1])
+        body.add_joint(type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
+        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0])
+    with pytest.raises(ValueError, match="come in pairs"):
+        attach_tactile_pads(spec, ("a",))
+    with pytest.raises(ValueError, match="finger geom 'nope' is not in the model"):
+        attach_tactile_pads(spec, ("a", "nope"))
+    with pytest.raises(ValueError, match="mesh or box finger geom; 'a' has type mjGEOM_SPHERE"):
+        attach_tactile_pads(spec, ("a", "b"))
+
+
+def test_box_fingers_get_pads_on_their_inner_faces():
+    from gym_bimanual.sensors.tactile import TactileReader, attach_tactile_pads
+
+    spec = mujoco.MjSpec()
+    spec.option.gravity = [0, 0, 0]
+    for name, x in (("left", 0.05), ("right", -0.05)):
+        body = spec.worldbody.add_body(name=name, pos=[x, 0, 0.1])
+        body.add_joint(name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1, 0, 0])
+        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.005, 0.01, 0.03], mass=0.05)
+        spec.add_actuator(target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT).set_to_position(kp=50, kv=2)
+    cube = spec.worldbody.add_body(name="cube", pos=[0, 0, 0.1])
+    cube.add_freejoint()
+    cube.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.02, 0.02, 0.02], mass=0.05)
+    attach_tactile_pads(spec, ("left", "right"))
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    reader = TactileReader(model, ("left", "right"))
+    mujoco.mj_forward(model, data)
+    assert reader.shape == (16, 16, 2) and not reader.read(data).any()
+    # pad normals point at the other finger: the pads sit on the faces at x = +-0.045
+    for name, x in (("left", 0.045), ("right", -0.045)):
+        pad = model.geom(f"{name}_tactile_pad")
+        assert data.geom_xpos[pad.id][0] == pytest.approx(x, abs=1e-3)
+    data.ctrl[:] = [-0.04, 0.04]  # close on the cube
+    for _ in range(300):
+        mujoco.mj_step(model, data)
+    touch = reader.read(data)
+    assert (touch[..., 0] > 0).sum() > 50 and (touch[..., 1] > 0).sum() > 50
+
+
 # ------------------------------------------------------------------------------------------------- robot scene
 def robot_scene(modalities, with_box_in_left_gripper=False):
     """The real robot scene, arms at HOME_QPOS, grippers open; optionally a free box between the left fingers."""
