@@ -238,3 +238,18 @@ def test_lerobot_train_reads_a_cli_dataset(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     assert "dataset.num_episodes=2" in result.stderr + result.stdout
     assert "End of training" in result.stderr + result.stdout
+
+
+def test_episodes_appended_by_another_tool_are_kept(tmp_path):
+    root = tmp_path / "ds"
+    assert main(["--task", "LiftTray-v0", "--episodes", "1", "--root", str(root), "--modalities"]) == 0
+    foreign = LeRobotDataset.resume("local/LiftTray-v0", root=root)  # e.g. lerobot's own tools
+    for t in range(3):
+        foreign.add_frame(
+            {"observation.state": np.full(14, t, np.float32), "action": np.zeros(14, np.float32), "task": "x"}
+        )
+    foreign.save_episode()
+    foreign.finalize()
+    writer = DemoWriter(root, "local/LiftTray-v0", gym.make("gym_bimanual/LiftTray-v0", modalities=()))
+    assert writer.num_episodes == 2 and writer.saved_info[0]["seed"] == 0 and writer.saved_info[1] == {}
+    assert load(root).num_episodes == 2

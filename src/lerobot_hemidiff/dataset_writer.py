@@ -11,8 +11,9 @@ This writer therefore runs one LeRobot write session per episode: the dataset is
 episode's first ``add_frame`` opens a session with ``LeRobotDataset.resume``, ``save_episode`` saves and ``finalize()``s it (so every saved episode is complete on disk), and then
 commits a journal (``meta/hemidiff_journal.json``, written atomically) listing the dataset's files and a copy of
 ``info.json``, ``stats.json`` and ``tasks.parquet``. Opening an existing root whose files differ from its journal
-(a run killed inside a save) rolls back to the journal: files it does not list are deleted and the three metadata
-files restored. Each saved or discarded episode can carry an ``info`` dict (e.g. the seed) kept in the journal, so
+checks them: if any parquet file lacks its footer or the row counts disagree with ``info.json`` (a run killed
+inside a save), it rolls back to the journal (files it does not list are deleted, the three metadata files
+restored); a complete dataset (e.g. appended by another tool) is kept as it is. Each saved or discarded episode can carry an ``info`` dict (e.g. the seed) kept in the journal, so
 a resumed run can skip what is already done.
 
 API: ``DemoWriter(root, repo_id, env)`` (features from the env's observation space, fps from its control rate),
@@ -218,13 +219,32 @@ class DemoWriter:
                 f"(wanted {sorted(self.features)}); use another --root or the same options"
             )
         journal_path = self.root / JOURNAL
-        if not journal_path.exists():
-            self._journal["total_episodes"] = int(info["total_episodes"])
-            self._journal["saved"] = [{} for _ in range(self._journal["total_episodes"])]
-            return
-        self._journal = json.loads(journal_path.read_text())
-        if self._dataset_files() != self._journal["files"] or info["total_episodes"] != self._journal["total_episodes"]:
-            self._roll_back()
+        if journal_path.exists():
+            self._journal = json.loads(journal_path.read_text())
+            unchanged = self._dataset_files() == self._journal["files"]
+            if unchanged and info["total_episodes"] == self._journal["total_episodes"]:
+                return
+            if not self._readable(info):
+                self._roll_back()
+                return
+        self._adopt(info)
+
+    def _readable(self, info: dict) -> bool:
+        """Whether every parquet file is complete and the row counts match ``info.json``."""
+        import pyarrow.parquet as pq
+
+        try:
+            episodes = sum(pq.read_metadata(p).num_rows for p in (self.root / "meta" / "episodes").rglob("*.parquet"))
+            frames = sum(pq.read_metadata(p).num_rows for p in (self.root / "data").rglob("*.parquet"))
+        except (OSError, ValueError):  # pyarrow.ArrowInvalid (a ValueError) for a file without its footer
+            return False
+        return episodes == info["total_episodes"] and frames == info["total_frames"]
+
+    def _adopt(self, info: dict) -> None:
+        """Accept a complete dataset written without this journal (another tool, or a crash after the save)."""
+        missing = int(info["total_episodes"]) - len(self._journal["saved"])
+        self._journal["saved"] += [{} for _ in range(max(missing, 0))]
+        self._commit()
 
     def _roll_back(self) -> None:
         keep = set(self._journal["files"])
