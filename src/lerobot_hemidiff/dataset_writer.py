@@ -34,12 +34,13 @@ from typing import Any
 import numpy as np
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE, OBS_STR
 
+from lerobot_hemidiff.env_config import EXTRA_OBSERVATIONS
+
 JOURNAL = "meta/hemidiff_journal.json"
 """Journal path inside the dataset root."""
 SNAPSHOT_DIR = "meta/hemidiff_last_good"
 """Copies of the metadata files as of the last committed episode."""
 SNAPSHOT_FILES = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
-EXTRA_OBSERVATIONS = ("pointcloud", "tactile", "semantic")
 JOINT_NAMES = [
     f"{arm}_{joint}"
     for arm in ("left", "right")
@@ -64,7 +65,8 @@ def features_for(observation_space) -> dict[str, dict]:
     dim = spaces["agent_pos"].shape[0]
     names = JOINT_NAMES if dim == len(JOINT_NAMES) else None
     features = {OBS_STATE: {"dtype": "float32", "shape": (dim,), "names": names}}
-    for cam, space in spaces.get("pixels", {}).items() if "pixels" in spaces else ():
+    pixels = spaces["pixels"].spaces if "pixels" in spaces else {}
+    for cam, space in pixels.items():
         features[f"{OBS_IMAGES}.{cam}"] = {
             "dtype": "image",
             "shape": space.shape,
