@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import statistics
 import sys
 import time
@@ -294,6 +295,50 @@ def checkpoint_quality(path: str, dataset: str, samples: int, schedules: list[st
     return {s: {k: statistics.mean(v) for k, v in e.items()} for s, e in errors.items()}
 
 
+def profile_steps(steps: int) -> str:
+    """torch.profiler tables of one denoising step: lerobot's U-Net (DP and the loop path call it per expert) vs
+    the 3-expert ensemble's chunk step; plus the work per step (multiply-accumulates, weights read)."""
+    from torch.profiler import profile
+
+    policy = hemidiff_policy(3).eval()
+    ensemble = ExpertEnsemble(policy.ema_model.experts)
+    unet = policy.ema_model.experts[0].unet
+    conds = [torch.randn(1, d) for d in ensemble.cond_dims]
+    sample, t = torch.randn(1, 16, 14), torch.tensor([50])
+    convs = sum(p.numel() for n, p in unet.named_parameters() if "cond_encoder" not in n and "diffusion_step" not in n)
+    lines = [f"U-Net parameters per expert: {sum(p.numel() for p in unet.parameters())}, of which convolutions "
+             f"{convs} (the FiLM and step-embedding layers are precomputed per chunk by the ensemble)", ""]
+    with torch.no_grad():
+        denoiser = ensemble.prepare_chunk(conds, torch.arange(99, -1, -1))
+        for name, fn in (("lerobot U-Net, 1 expert", lambda: unet(sample, t, conds[0])),
+                         ("ExpertEnsemble chunk step, 3 experts", lambda: denoiser(sample, 50))):
+            for _ in range(3):
+                fn()
+            with profile() as prof:
+                for _ in range(steps):
+                    fn()
+            total = sum(e.self_cpu_time_total for e in prof.key_averages()) / steps / 1e3
+            lines += [f"### {name}: {total:.2f} ms self CPU per step ({steps} steps profiled)", "", "```",
+                      prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=8), "```", ""]
+    lines += ["### One 256-channel kernel-5 convolution (T = 4) of 3 experts, median us of 200 interleaved calls", ""]
+    weight, bias, x = torch.randn(3, 256, 256, 5), torch.randn(3, 256), torch.randn(3, 1, 256, 4)
+    conv = torch.func.vmap(lambda w, b, xx: torch.nn.functional.conv1d(xx, w, b, padding=2))
+    matmul = weight.reshape(3, 256, -1).transpose(1, 2)
+
+    def unfold_bmm():
+        cols = torch.nn.functional.pad(x, (2, 2)).unfold(-1, 5, 1).permute(0, 1, 3, 2, 4).reshape(3, 4, -1)
+        return torch.baddbmm(bias[:, None], cols, matmul)
+
+    with torch.no_grad():
+        times = interleaved({
+            "loop of conv1d": lambda: [torch.nn.functional.conv1d(x[i], weight[i], bias[i], padding=2) for i in range(3)],
+            "vmap(conv1d) (grouped conv)": lambda: conv(weight, bias, x),
+            "unfold + baddbmm (ExpertEnsemble)": unfold_bmm,
+        }, 200, 20)
+    lines += [f"- {k}: {statistics.median(v) * 1e6:.0f} us" for k, v in times.items()]
+    return "\n".join(lines)
+
+
 def machine() -> str:
     model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
                   if line.startswith("model name")), platform.processor())
@@ -311,8 +356,8 @@ def markdown(result: dict) -> str:
     for name in names:
         cells = []
         for s in result["schedules"]:
-            r = result["inference"][f"{name}|{s}"]
-            cells.append(f"{r['median'] * 1e3:.0f} ({r['ratio_to_dp']:.2f}x DP)")
+            r = result["inference"].get(f"{name}|{s}")
+            cells.append(f"{r['median'] * 1e3:.0f} ({r['ratio_to_dp']:.2f}x DP)" if r else "-")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "DDPM-100 / DDIM-k per chunk: " + ", ".join(
         f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()), ""]
@@ -332,17 +377,22 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--train-batch", type=int, default=8)
     parser.add_argument("--schedules", nargs="+", default=list(SCHEDULES), choices=list(SCHEDULES))
+    parser.add_argument("--only", help="regular expression: time only the inference variants 'name|schedule' it matches")
     parser.add_argument("--no-train", action="store_true")
     parser.add_argument("--compile", action="store_true", help="add a torch.compile'd 3-expert batched variant")
     parser.add_argument("--out", default=str(RESULTS / "latency"), help="writes OUT.json and OUT.md")
     parser.add_argument("--checkpoint", help="trained HemiDiff checkpoint: measure DDIM-k quality vs DDPM-100")
     parser.add_argument("--dataset", help="LeRobot dataset (repo id or local root) for --checkpoint")
     parser.add_argument("--quality-samples", type=int, default=64)
+    parser.add_argument("--profile", type=int, metavar="STEPS", help="only print torch.profiler tables of STEPS steps")
     args = parser.parse_args()
     if args.quick:
         args.runs, args.warmup = 20, 2
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
+    if args.profile:
+        print(profile_steps(args.profile))
+        return
     if args.checkpoint:
         if not args.dataset:
             parser.error("--checkpoint needs --dataset")
@@ -355,6 +405,8 @@ def main() -> None:
               "threads": args.threads, "runs": args.runs, "warmup": args.warmup, "schedules": args.schedules,
               "train_batch": args.train_batch, "loadavg_before": [round(x, 2) for x in os.getloadavg()]}
     variants, result["meta"] = inference_variants(args.schedules, args.compile)
+    if args.only:
+        variants = {k: v for k, v in variants.items() if re.search(args.only, k)}
     times = interleaved(variants, args.runs, args.warmup)
     result["inference"] = {}
     for name, samples in times.items():
