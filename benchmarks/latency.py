@@ -320,6 +320,20 @@ def profile_steps(steps: int) -> str:
             total = sum(e.self_cpu_time_total for e in prof.key_averages()) / steps / 1e3
             lines += [f"### {name}: {total:.2f} ms self CPU per step ({steps} steps profiled)", "", "```",
                       prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=8), "```", ""]
+    dp = dp_policy().eval()
+    dp_obs, obs = observation([IMAGE], 1), observation([KEY_OF[m] for m in EXPERTS[3]], 1)
+    dp_obs["observation.images"] = dp_obs[IMAGE].unsqueeze(2)
+    model = policy.ema_model
+
+    def hemidiff_encode():
+        conds, available = model.encode(obs)
+        return model.router(conds, available)
+
+    with torch.no_grad():
+        times = interleaved({"DP encoder (1 RGB camera)": lambda: dp.diffusion._prepare_global_conditioning(dp_obs),
+                             "HemiDiff 3 encoders + router": hemidiff_encode}, 20, 3)
+    lines += ["### Per-chunk conditioning, median ms of 20 interleaved calls", ""]
+    lines += [f"- {k}: {statistics.median(v) * 1e3:.1f} ms" for k, v in times.items()] + [""]
     lines += ["### One 256-channel kernel-5 convolution (T = 4) of 3 experts, median us of 200 interleaved calls", ""]
     weight, bias, x = torch.randn(3, 256, 256, 5), torch.randn(3, 256), torch.randn(3, 1, 256, 4)
     conv = torch.func.vmap(lambda w, b, xx: torch.nn.functional.conv1d(xx, w, b, padding=2))
