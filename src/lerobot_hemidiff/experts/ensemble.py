@@ -180,7 +180,7 @@ class ExpertEnsemble:
     # ------------------------------------------------------------------ batched internals
     def stacked(self) -> dict:
         """Stacked weights: fresh and differentiable while gradients are needed, else cached."""
-        params = list(self.experts.parameters())
+        params = [p for e in self.experts for p in e.unet.parameters()]
         if torch.is_grad_enabled() and any(p.requires_grad for p in params):
             return self._stack()
         key = tuple((id(p), p.data_ptr(), p._version) for p in params)
