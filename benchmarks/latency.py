@@ -49,14 +49,28 @@ SHAPES = {
     "observation.tactile": (FeatureType.STATE, (16, 16, 4)),
     "observation.semantic": (FeatureType.STATE, (512, 6)),
 }
-EXPERTS = {1: ["rgb"], 3: ["rgb", "pointcloud", "tactile"], 4: ["rgb", "pointcloud", "tactile", "semantic"]}
-KEY_OF = {"rgb": IMAGE, "pointcloud": "observation.pointcloud", "tactile": "observation.tactile",
-          "semantic": "observation.semantic"}
-SCHEDULES = {"DDPM-100": ("DDPM", 100), "DDIM-10": ("DDIM", 10), "DDIM-16": ("DDIM", 16)}
+EXPERTS = {
+    1: ["rgb"],
+    3: ["rgb", "pointcloud", "tactile"],
+    4: ["rgb", "pointcloud", "tactile", "semantic"],
+}
+KEY_OF = {
+    "rgb": IMAGE,
+    "pointcloud": "observation.pointcloud",
+    "tactile": "observation.tactile",
+    "semantic": "observation.semantic",
+}
+SCHEDULES = {
+    "DDPM-100": ("DDPM", 100),
+    "DDIM-10": ("DDIM", 10),
+    "DDIM-16": ("DDIM", 16),
+}
 
 
 def features(keys: list[str]) -> dict[str, PolicyFeature]:
-    return {k: PolicyFeature(type=SHAPES[k][0], shape=SHAPES[k][1]) for k in [STATE, *keys]}
+    return {
+        k: PolicyFeature(type=SHAPES[k][0], shape=SHAPES[k][1]) for k in [STATE, *keys]
+    }
 
 
 def dp_policy() -> DiffusionPolicy:
@@ -64,8 +78,14 @@ def dp_policy() -> DiffusionPolicy:
     config = DiffusionConfig(
         input_features=features([IMAGE]),
         output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(14,))},
-        pretrained_backbone_weights=None, use_group_norm=True, crop_shape=None,
-        horizon=16, n_action_steps=8, down_dims=(64, 128, 256), device="cpu", push_to_hub=False,
+        pretrained_backbone_weights=None,
+        use_group_norm=True,
+        crop_shape=None,
+        horizon=16,
+        n_action_steps=8,
+        down_dims=(64, 128, 256),
+        device="cpu",
+        push_to_hub=False,
     )
     return DiffusionPolicy(config)
 
@@ -76,14 +96,20 @@ def hemidiff_policy(n_experts: int) -> HemiDiffPolicy:
         input_features=features([KEY_OF[m] for m in modalities]),
         output_features={ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(14,))},
         experts=[ExpertSpec(name=m, modality=m) for m in modalities],
-        device="cpu", push_to_hub=False,
+        device="cpu",
+        push_to_hub=False,
     )
     return HemiDiffPolicy(config)
 
 
-def observation(keys: list[str], batch_size: int, seed: int = 0) -> dict[str, torch.Tensor]:
+def observation(
+    keys: list[str], batch_size: int, seed: int = 0
+) -> dict[str, torch.Tensor]:
     gen = torch.Generator().manual_seed(seed)
-    return {k: torch.rand(batch_size, 2, *SHAPES[k][1], generator=gen) * 2 - 1 for k in [STATE, *keys]}
+    return {
+        k: torch.rand(batch_size, 2, *SHAPES[k][1], generator=gen) * 2 - 1
+        for k in [STATE, *keys]
+    }
 
 
 _SCHEDULERS: dict = {}
@@ -94,9 +120,15 @@ def set_schedule(policy, schedule: str) -> None:
     kind, steps = SCHEDULES[schedule]
     cached = _SCHEDULERS.get((id(policy), schedule))
     if cached is not None:
-        policy.config.noise_scheduler_type, policy.config.num_inference_steps = kind, steps
+        policy.config.noise_scheduler_type, policy.config.num_inference_steps = (
+            kind,
+            steps,
+        )
         if isinstance(policy, DiffusionPolicy):
-            policy.diffusion.noise_scheduler, policy.diffusion.num_inference_steps = cached, steps
+            policy.diffusion.noise_scheduler, policy.diffusion.num_inference_steps = (
+                cached,
+                steps,
+            )
         else:
             policy.noise_scheduler = cached
         return
@@ -106,18 +138,30 @@ def set_schedule(policy, schedule: str) -> None:
 
         cfg = policy.config
         policy.diffusion.noise_scheduler = _make_noise_scheduler(
-            kind, num_train_timesteps=cfg.num_train_timesteps, beta_start=cfg.beta_start, beta_end=cfg.beta_end,
-            beta_schedule=cfg.beta_schedule, clip_sample=cfg.clip_sample, clip_sample_range=cfg.clip_sample_range,
+            kind,
+            num_train_timesteps=cfg.num_train_timesteps,
+            beta_start=cfg.beta_start,
+            beta_end=cfg.beta_end,
+            beta_schedule=cfg.beta_schedule,
+            clip_sample=cfg.clip_sample,
+            clip_sample_range=cfg.clip_sample_range,
             prediction_type=cfg.prediction_type,
         )
         policy.diffusion.num_inference_steps = steps
         _SCHEDULERS[(id(policy), schedule)] = policy.diffusion.noise_scheduler
     else:
-        policy.noise_scheduler = _SCHEDULERS[(id(policy), schedule)] = make_noise_scheduler(policy.config)
+        policy.noise_scheduler = _SCHEDULERS[(id(policy), schedule)] = (
+            make_noise_scheduler(policy.config)
+        )
 
 
-def batched_chunk(policy: HemiDiffPolicy, ensemble: ExpertEnsemble, batch: dict, noise: torch.Tensor,
-                  guide=None) -> torch.Tensor:
+def batched_chunk(
+    policy: HemiDiffPolicy,
+    ensemble: ExpertEnsemble,
+    batch: dict,
+    noise: torch.Tensor,
+    guide=None,
+) -> torch.Tensor:
     """`HemiDiffPolicy.predict_action_chunk` with the experts evaluated by `ensemble.prepare_chunk` (the wiring)."""
     model = policy.ema_model if policy.ema_model is not None else policy.model
     conds, available = model.encode(batch)
@@ -130,7 +174,14 @@ def batched_chunk(policy: HemiDiffPolicy, ensemble: ExpertEnsemble, batch: dict,
         return compose_noise(denoiser.at(sample, t), *weights, model.arm_masks)
 
     generator = torch.Generator().manual_seed(0)
-    actions = reverse_diffusion(policy.noise_scheduler, predict_noise, noise, steps, generator=generator, guide=guide)
+    actions = reverse_diffusion(
+        policy.noise_scheduler,
+        predict_noise,
+        noise,
+        steps,
+        generator=generator,
+        guide=guide,
+    )
     start = policy.config.n_obs_steps - 1
     return actions[:, start : start + policy.config.n_action_steps]
 
@@ -140,27 +191,48 @@ def guidance_factory(policy: HemiDiffPolicy) -> Callable:
     from gym_bimanual.robot import HOME_QPOS
 
     from lerobot_hemidiff.coordination import (
-        DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM, BimanualKinematics, CoordinationEnergy, CoordinationGuidance,
-        DemonstrationReference, load_robot_description,
+        DEFAULT_LEFT_ARM,
+        DEFAULT_RIGHT_ARM,
+        BimanualKinematics,
+        CoordinationEnergy,
+        CoordinationGuidance,
+        DemonstrationReference,
+        load_robot_description,
     )
 
-    kinematics = BimanualKinematics(load_robot_description(None), DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM)
+    kinematics = BimanualKinematics(
+        load_robot_description(None), DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM
+    )
     rng = np.random.default_rng(0)
     phase = np.linspace(0, 1, 60)[:, None]
-    demos = [(HOME_QPOS + 0.3 * np.sin(2 * np.pi * phase + rng.uniform(0, 6, 14))).astype(np.float32)
-             for _ in range(4)]
+    demos = [
+        (HOME_QPOS + 0.3 * np.sin(2 * np.pi * phase + rng.uniform(0, 6, 14))).astype(
+            np.float32
+        )
+        for _ in range(4)
+    ]
     stacked = np.concatenate(demos)
-    energy = CoordinationEnergy(kinematics, torch.from_numpy(stacked.min(0)), torch.from_numpy(stacked.max(0)))
-    guidance = CoordinationGuidance(energy, DemonstrationReference.from_episodes(kinematics, demos), 1.0)
+    energy = CoordinationEnergy(
+        kinematics, torch.from_numpy(stacked.min(0)), torch.from_numpy(stacked.max(0))
+    )
+    guidance = CoordinationGuidance(
+        energy, DemonstrationReference.from_episodes(kinematics, demos), 1.0
+    )
 
     def make(pol, batch):
-        return guidance.chunk_guide(pol.noise_scheduler, pol.config.horizon, current_step=torch.zeros(1),
-                                    current_action_index=pol.config.n_obs_steps - 1)
+        return guidance.chunk_guide(
+            pol.noise_scheduler,
+            pol.config.horizon,
+            current_step=torch.zeros(1),
+            current_action_index=pol.config.n_obs_steps - 1,
+        )
 
     return make
 
 
-def interleaved(variants: dict[str, Callable], runs: int, warmup: int) -> dict[str, list[float]]:
+def interleaved(
+    variants: dict[str, Callable], runs: int, warmup: int
+) -> dict[str, list[float]]:
     """Seconds per call of every variant, timed A B C A B C ... after `warmup` rounds."""
     for _ in range(warmup):
         for fn in variants.values():
@@ -176,10 +248,17 @@ def interleaved(variants: dict[str, Callable], runs: int, warmup: int) -> dict[s
 
 def summary(samples: list[float]) -> dict:
     q = statistics.quantiles(samples, n=4)
-    return {"median": statistics.median(samples), "p25": q[0], "p75": q[2], "n": len(samples)}
+    return {
+        "median": statistics.median(samples),
+        "p25": q[0],
+        "p75": q[2],
+        "n": len(samples),
+    }
 
 
-def inference_variants(schedules: list[str], compile: bool) -> tuple[dict[str, Callable], dict]:
+def inference_variants(
+    schedules: list[str], compile: bool
+) -> tuple[dict[str, Callable], dict]:
     dp = dp_policy().eval()
     policies = {n: hemidiff_policy(n).eval() for n in EXPERTS}
     ensembles = {n: ExpertEnsemble(p.ema_model.experts) for n, p in policies.items()}
@@ -196,36 +275,59 @@ def inference_variants(schedules: list[str], compile: bool) -> tuple[dict[str, C
             set_schedule(policy, schedule)
             with torch.no_grad():
                 return fn()
+
         return run
 
+    dp_obs = observation([IMAGE], 1)
+    obs3 = observation([KEY_OF[m] for m in EXPERTS[3]], 1)
     for schedule in schedules:
-        dp_obs = observation([IMAGE], 1)
-        variants[f"dp|{schedule}"] = scheduled(dp, schedule, lambda: dp.predict_action_chunk(dp_obs, noise=noise))
+        variants[f"dp|{schedule}"] = scheduled(
+            dp, schedule, lambda: dp.predict_action_chunk(dp_obs, noise=noise)
+        )
         for n, policy in policies.items():
             obs = observation([KEY_OF[m] for m in EXPERTS[n]], 1)
             variants[f"hemidiff-{n}-loop|{schedule}"] = scheduled(
-                policy, schedule, lambda p=policy, o=obs: p.predict_action_chunk(o, noise=noise))
+                policy,
+                schedule,
+                lambda p=policy, o=obs: p.predict_action_chunk(o, noise=noise),
+            )
             variants[f"hemidiff-{n}-batched|{schedule}"] = scheduled(
-                policy, schedule, lambda p=policy, o=obs, e=ensembles[n]: batched_chunk(p, e, o, noise))
-        obs3 = observation([KEY_OF[m] for m in EXPERTS[3]], 1)
+                policy,
+                schedule,
+                lambda p=policy, o=obs, e=ensembles[n]: batched_chunk(p, e, o, noise),
+            )
         if compile:
             compiled = ExpertEnsemble(policies[3].ema_model.experts, compile=True)
             variants[f"hemidiff-3-batched-compiled|{schedule}"] = scheduled(
-                policies[3], schedule, lambda e=compiled: batched_chunk(policies[3], e, obs3, noise))
+                policies[3],
+                schedule,
+                lambda e=compiled: batched_chunk(policies[3], e, obs3, noise),
+            )
         variants[f"hemidiff-3-loop+guide|{schedule}"] = scheduled(
-            guided, schedule, lambda: guided.predict_action_chunk(obs3, noise=noise))
+            guided, schedule, lambda: guided.predict_action_chunk(obs3, noise=noise)
+        )
         variants[f"hemidiff-3-batched+guide|{schedule}"] = scheduled(
-            guided, schedule,
-            lambda: batched_chunk(guided, ensembles[3], obs3, noise, guide=make_guide(guided, obs3)))
+            guided,
+            schedule,
+            lambda: batched_chunk(
+                guided, ensembles[3], obs3, noise, guide=make_guide(guided, obs3)
+            ),
+        )
     # the batched path reproduces the loop path's actions (same noise, same weights)
     with torch.no_grad():
         for n, policy in policies.items():
             set_schedule(policy, "DDIM-10")
             obs = observation([KEY_OF[m] for m in EXPERTS[n]], 1)
-            diff = (policy.predict_action_chunk(obs, noise=noise) - batched_chunk(policy, ensembles[n], obs, noise))
-            meta[f"hemidiff-{n} max |loop - batched| action (DDIM-10)"] = float(diff.abs().max())
+            diff = policy.predict_action_chunk(obs, noise=noise) - batched_chunk(
+                policy, ensembles[n], obs, noise
+            )
+            meta[f"hemidiff-{n} max |loop - batched| action (DDIM-10)"] = float(
+                diff.abs().max()
+            )
     meta["hemidiff cond dims"] = {n: e.cond_dims for n, e in ensembles.items()}
-    meta["unet parameters per expert"] = sum(p.numel() for p in policies[1].model.experts[0].unet.parameters())
+    meta["unet parameters per expert"] = sum(
+        p.numel() for p in policies[1].model.experts[0].unet.parameters()
+    )
     return variants, meta
 
 
@@ -250,6 +352,7 @@ def training_variants(batch_size: int) -> dict[str, Callable]:
             optimizer.step()
             if update:
                 policy.update()
+
         return run
 
     dp = dp_policy().train()
@@ -259,12 +362,16 @@ def training_variants(batch_size: int) -> dict[str, Callable]:
         looped = hemidiff_policy(n).train()
         variants[f"hemidiff-{n}-loop"] = step_fn(looped, data, True)
         batched = hemidiff_policy(n).train()
-        batched.model.expert_noise = ExpertEnsemble(batched.model.experts).noise  # the wiring, on this instance
+        batched.model.expert_noise = ExpertEnsemble(
+            batched.model.experts
+        ).noise  # the wiring, on this instance
         variants[f"hemidiff-{n}-batched"] = step_fn(batched, data, True)
     return variants
 
 
-def checkpoint_quality(path: str, dataset: str, samples: int, schedules: list[str]) -> dict:
+def checkpoint_quality(
+    path: str, dataset: str, samples: int, schedules: list[str]
+) -> dict:
     """Open-loop action error of DDIM-k vs DDPM-100 on a trained checkpoint (MSE to the dataset's normalised
     actions, and to the DDPM-100 chunk, over `samples` frames, same initial noise)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -273,25 +380,43 @@ def checkpoint_quality(path: str, dataset: str, samples: int, schedules: list[st
     policy = HemiDiffPolicy.from_pretrained(path).eval()
     preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=path)
     fps = LeRobotDataset(dataset, root=dataset if Path(dataset).exists() else None).fps
-    delta = {k: [i / fps for i in policy.config.observation_delta_indices] for k in policy.config.input_features}
+    delta = {
+        k: [i / fps for i in policy.config.observation_delta_indices]
+        for k in policy.config.input_features
+    }
     delta[ACTION] = [i / fps for i in policy.config.action_delta_indices]
-    data = LeRobotDataset(dataset, root=dataset if Path(dataset).exists() else None, delta_timestamps=delta)
+    data = LeRobotDataset(
+        dataset,
+        root=dataset if Path(dataset).exists() else None,
+        delta_timestamps=delta,
+    )
     indices = np.linspace(0, len(data) - 1, samples).astype(int)
     schedules = ["DDPM-100", *[s for s in schedules if s != "DDPM-100"]]
     errors = {s: {"to_dataset": [], "to_ddpm100": []} for s in schedules}
     start, n_act = policy.config.n_obs_steps - 1, policy.config.n_action_steps
     for i in indices:
-        item = preprocessor({k: (v.unsqueeze(0) if torch.is_tensor(v) else v) for k, v in data[int(i)].items()})
+        item = preprocessor(
+            {
+                k: (v.unsqueeze(0) if torch.is_tensor(v) else v)
+                for k, v in data[int(i)].items()
+            }
+        )
         target = item[ACTION][:, start : start + n_act]
-        noise = torch.randn(1, policy.config.horizon, policy.config.action_dim,
-                            generator=torch.Generator().manual_seed(int(i)))
+        noise = torch.randn(
+            1,
+            policy.config.horizon,
+            policy.config.action_dim,
+            generator=torch.Generator().manual_seed(int(i)),
+        )
         chunks = {}
         for s in schedules:
             set_schedule(policy, s)
             chunks[s] = policy.predict_action_chunk(item, noise=noise)
         for s in schedules:
             errors[s]["to_dataset"].append(float((chunks[s] - target).pow(2).mean()))
-            errors[s]["to_ddpm100"].append(float((chunks[s] - chunks["DDPM-100"]).pow(2).mean()))
+            errors[s]["to_ddpm100"].append(
+                float((chunks[s] - chunks["DDPM-100"]).pow(2).mean())
+            )
     return {s: {k: statistics.mean(v) for k, v in e.items()} for s, e in errors.items()}
 
 
@@ -305,23 +430,45 @@ def profile_steps(steps: int) -> str:
     unet = policy.ema_model.experts[0].unet
     conds = [torch.randn(1, d) for d in ensemble.cond_dims]
     sample, t = torch.randn(1, 16, 14), torch.tensor([50])
-    convs = sum(p.numel() for n, p in unet.named_parameters() if "cond_encoder" not in n and "diffusion_step" not in n)
-    lines = [f"U-Net parameters per expert: {sum(p.numel() for p in unet.parameters())}, of which convolutions "
-             f"{convs} (the FiLM and step-embedding layers are precomputed per chunk by the ensemble)", ""]
+    convs = sum(
+        p.numel()
+        for n, p in unet.named_parameters()
+        if "cond_encoder" not in n and "diffusion_step" not in n
+    )
+    lines = [
+        (
+            f"U-Net parameters per expert: {sum(p.numel() for p in unet.parameters())}, of which convolutions "
+            f"{convs} (the FiLM and step-embedding layers are precomputed per chunk by the ensemble)"
+        ),
+        "",
+    ]
     with torch.no_grad():
         denoiser = ensemble.prepare_chunk(conds, torch.arange(99, -1, -1))
-        for name, fn in (("lerobot U-Net, 1 expert", lambda: unet(sample, t, conds[0])),
-                         ("ExpertEnsemble chunk step, 3 experts", lambda: denoiser(sample, 50))):
+        for name, fn in (
+            ("lerobot U-Net, 1 expert", lambda: unet(sample, t, conds[0])),
+            ("ExpertEnsemble chunk step, 3 experts", lambda: denoiser(sample, 50)),
+        ):
             for _ in range(3):
                 fn()
             with profile() as prof:
                 for _ in range(steps):
                     fn()
-            total = sum(e.self_cpu_time_total for e in prof.key_averages()) / steps / 1e3
-            lines += [f"### {name}: {total:.2f} ms self CPU per step ({steps} steps profiled)", "", "```",
-                      prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=8), "```", ""]
+            total = (
+                sum(e.self_cpu_time_total for e in prof.key_averages()) / steps / 1e3
+            )
+            lines += [
+                f"### {name}: {total:.2f} ms self CPU per step ({steps} steps profiled)",
+                "",
+                "```",
+                prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=8),
+                "```",
+                "",
+            ]
     dp = dp_policy().eval()
-    dp_obs, obs = observation([IMAGE], 1), observation([KEY_OF[m] for m in EXPERTS[3]], 1)
+    dp_obs, obs = (
+        observation([IMAGE], 1),
+        observation([KEY_OF[m] for m in EXPERTS[3]], 1),
+    )
     dp_obs["observation.images"] = dp_obs[IMAGE].unsqueeze(2)
     model = policy.ema_model
 
@@ -330,75 +477,162 @@ def profile_steps(steps: int) -> str:
         return model.router(conds, available)
 
     with torch.no_grad():
-        times = interleaved({"DP encoder (1 RGB camera)": lambda: dp.diffusion._prepare_global_conditioning(dp_obs),
-                             "HemiDiff 3 encoders + router": hemidiff_encode}, 20, 3)
+        times = interleaved(
+            {
+                "DP encoder (1 RGB camera)": lambda: (
+                    dp.diffusion._prepare_global_conditioning(dp_obs)
+                ),
+                "HemiDiff 3 encoders + router": hemidiff_encode,
+            },
+            20,
+            3,
+        )
     lines += ["### Per-chunk conditioning, median ms of 20 interleaved calls", ""]
-    lines += [f"- {k}: {statistics.median(v) * 1e3:.1f} ms" for k, v in times.items()] + [""]
-    lines += ["### One 256-channel kernel-5 convolution (T = 4) of 3 experts, median us of 200 interleaved calls", ""]
-    weight, bias, x = torch.randn(3, 256, 256, 5), torch.randn(3, 256), torch.randn(3, 1, 256, 4)
-    conv = torch.func.vmap(lambda w, b, xx: torch.nn.functional.conv1d(xx, w, b, padding=2))
+    lines += [
+        f"- {k}: {statistics.median(v) * 1e3:.1f} ms" for k, v in times.items()
+    ] + [""]
+    lines += [
+        "### One 256-channel kernel-5 convolution (T = 4) of 3 experts, median us of 200 interleaved calls",
+        "",
+    ]
+    weight, bias, x = (
+        torch.randn(3, 256, 256, 5),
+        torch.randn(3, 256),
+        torch.randn(3, 1, 256, 4),
+    )
+    conv = torch.func.vmap(
+        lambda w, b, xx: torch.nn.functional.conv1d(xx, w, b, padding=2)
+    )
     matmul = weight.reshape(3, 256, -1).transpose(1, 2)
 
     def unfold_bmm():
-        cols = torch.nn.functional.pad(x, (2, 2)).unfold(-1, 5, 1).permute(0, 1, 3, 2, 4).reshape(3, 4, -1)
+        cols = (
+            torch.nn.functional.pad(x, (2, 2))
+            .unfold(-1, 5, 1)
+            .permute(0, 1, 3, 2, 4)
+            .reshape(3, 4, -1)
+        )
         return torch.baddbmm(bias[:, None], cols, matmul)
 
     with torch.no_grad():
-        times = interleaved({
-            "loop of conv1d": lambda: [torch.nn.functional.conv1d(x[i], weight[i], bias[i], padding=2) for i in range(3)],
-            "vmap(conv1d) (grouped conv)": lambda: conv(weight, bias, x),
-            "unfold + baddbmm (ExpertEnsemble)": unfold_bmm,
-        }, 200, 20)
+        times = interleaved(
+            {
+                "loop of conv1d": lambda: [
+                    torch.nn.functional.conv1d(x[i], weight[i], bias[i], padding=2)
+                    for i in range(3)
+                ],
+                "vmap(conv1d) (grouped conv)": lambda: conv(weight, bias, x),
+                "unfold + baddbmm (ExpertEnsemble)": unfold_bmm,
+            },
+            200,
+            20,
+        )
     lines += [f"- {k}: {statistics.median(v) * 1e6:.0f} us" for k, v in times.items()]
     return "\n".join(lines)
 
 
 def machine() -> str:
-    model = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                  if line.startswith("model name")), platform.processor())
+    model = next(
+        (
+            line.split(":", 1)[1].strip()
+            for line in Path("/proc/cpuinfo").read_text().splitlines()
+            if line.startswith("model name")
+        ),
+        platform.processor(),
+    )
     return f"{os.cpu_count()}-core CPU ({model}), shared with other jobs"
 
 
 def markdown(result: dict) -> str:
-    lines = [f"# HemiDiff latency ({result['machine']})", "",
-             f"Command: `{result['command']}`; torch {result['torch']}, {result['threads']} threads; "
-             f"medians of {result['runs']} interleaved runs after {result['warmup']} warm-up rounds; "
-             f"load average before {result['loadavg_before']}, after {result['loadavg_after']}.", "",
-             "## Inference, ms per action chunk (batch 1)", "",
-             "| variant | " + " | ".join(result["schedules"]) + " |", "|---|" + "---|" * len(result["schedules"])]
+    lines = [
+        f"# HemiDiff latency ({result['machine']})",
+        "",
+        (
+            f"Command: `{result['command']}`; torch {result['torch']}, {result['threads']} threads; "
+            f"medians of {result['runs']} interleaved runs after {result['warmup']} warm-up rounds; "
+            f"load average before {result['loadavg_before']}, after {result['loadavg_after']}."
+        ),
+        "",
+        "## Inference, ms per action chunk (batch 1)",
+        "",
+        "| variant | " + " | ".join(result["schedules"]) + " |",
+        "|---|" + "---|" * len(result["schedules"]),
+    ]
     names = list(dict.fromkeys(k.split("|")[0] for k in result["inference"]))
     for name in names:
         cells = []
         for s in result["schedules"]:
             r = result["inference"].get(f"{name}|{s}")
-            cells.append(f"{r['median'] * 1e3:.0f} ({r['ratio_to_dp']:.2f}x DP)" if r else "-")
+            cells.append(
+                f"{r['median'] * 1e3:.0f} ({r['ratio_to_dp']:.2f}x DP)" if r else "-"
+            )
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "DDPM-100 / DDIM-k per chunk: " + ", ".join(
-        f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()), ""]
-    lines += ["## Training, samples/s (batch %d, forward + backward + AdamW step, + EMA for HemiDiff)" %
-              result["train_batch"], "", "| variant | samples/s | ratio to DP | target 1/N |", "|---|---|---|---|"]
+    lines += [
+        "",
+        "DDPM-100 / DDIM-k per chunk: "
+        + ", ".join(f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()),
+        "",
+    ]
+    lines += [
+        (
+            f"## Training, samples/s (batch {result['train_batch']}, forward + backward + AdamW step, + EMA for "
+            "HemiDiff)"
+        ),
+        "",
+        "| variant | samples/s | ratio to DP | target 1/N |",
+        "|---|---|---|---|",
+    ]
     for name, r in result["training"].items():
-        lines.append(f"| {name} | {r['samples_per_s']:.1f} | {r['ratio_to_dp']:.2f} | {r.get('target', '-')} |")
+        lines.append(
+            f"| {name} | {r['samples_per_s']:.1f} | {r['ratio_to_dp']:.2f} | {r.get('target', '-')} |"
+        )
     lines += ["", "Checks: " + json.dumps(result["meta"]), ""]
     return "\n".join(lines)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--quick", action="store_true", help="20 runs, 2 warm-up rounds, 20 training steps")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="20 runs, 2 warm-up rounds, 20 training steps",
+    )
     parser.add_argument("--runs", type=int, default=30)
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--train-batch", type=int, default=8)
-    parser.add_argument("--schedules", nargs="+", default=list(SCHEDULES), choices=list(SCHEDULES))
-    parser.add_argument("--only", help="regular expression: time only the inference variants 'name|schedule' it matches")
+    parser.add_argument(
+        "--schedules", nargs="+", default=list(SCHEDULES), choices=list(SCHEDULES)
+    )
+    parser.add_argument(
+        "--only",
+        help="regular expression: time only the inference variants 'name|schedule' it matches",
+    )
     parser.add_argument("--no-train", action="store_true")
-    parser.add_argument("--compile", action="store_true", help="add a torch.compile'd 3-expert batched variant")
-    parser.add_argument("--out", default=str(RESULTS / "latency"), help="writes OUT.json and OUT.md")
-    parser.add_argument("--checkpoint", help="trained HemiDiff checkpoint: measure DDIM-k quality vs DDPM-100")
-    parser.add_argument("--dataset", help="LeRobot dataset (repo id or local root) for --checkpoint")
+    parser.add_argument(
+        "--compile",
+        action="store_true",
+        help="add a torch.compile'd 3-expert batched variant",
+    )
+    parser.add_argument(
+        "--out", default=str(RESULTS / "latency"), help="writes OUT.json and OUT.md"
+    )
+    parser.add_argument(
+        "--checkpoint",
+        help="trained HemiDiff checkpoint: measure DDIM-k quality vs DDPM-100",
+    )
+    parser.add_argument(
+        "--dataset", help="LeRobot dataset (repo id or local root) for --checkpoint"
+    )
     parser.add_argument("--quality-samples", type=int, default=64)
-    parser.add_argument("--profile", type=int, metavar="STEPS", help="only print torch.profiler tables of STEPS steps")
+    parser.add_argument(
+        "--profile",
+        type=int,
+        metavar="STEPS",
+        help="only print torch.profiler tables of STEPS steps",
+    )
     args = parser.parse_args()
     if args.quick:
         args.runs, args.warmup = 20, 2
@@ -410,14 +644,26 @@ def main() -> None:
     if args.checkpoint:
         if not args.dataset:
             parser.error("--checkpoint needs --dataset")
-        quality = checkpoint_quality(args.checkpoint, args.dataset, args.quality_samples, args.schedules)
+        quality = checkpoint_quality(
+            args.checkpoint, args.dataset, args.quality_samples, args.schedules
+        )
         print(json.dumps(quality, indent=2))
-        Path(args.out + "_quality.json").write_text(json.dumps(quality, indent=2) + "\n")
+        Path(args.out + "_quality.json").write_text(
+            json.dumps(quality, indent=2) + "\n"
+        )
         return
 
-    result = {"machine": machine(), "command": " ".join([".venv/bin/python", *sys.argv]), "torch": torch.__version__,
-              "threads": args.threads, "runs": args.runs, "warmup": args.warmup, "schedules": args.schedules,
-              "train_batch": args.train_batch, "loadavg_before": [round(x, 2) for x in os.getloadavg()]}
+    result = {
+        "machine": machine(),
+        "command": " ".join([".venv/bin/python", *sys.argv]),
+        "torch": torch.__version__,
+        "threads": args.threads,
+        "runs": args.runs,
+        "warmup": args.warmup,
+        "schedules": args.schedules,
+        "train_batch": args.train_batch,
+        "loadavg_before": [round(x, 2) for x in os.getloadavg()],
+    }
     variants, result["meta"] = inference_variants(args.schedules, args.compile)
     if args.only:
         variants = {k: v for k, v in variants.items() if re.search(args.only, k)}
@@ -425,24 +671,38 @@ def main() -> None:
     result["inference"] = {}
     for name, samples in times.items():
         dp = statistics.median(times[f"dp|{name.split('|')[1]}"])
-        result["inference"][name] = {**summary(samples), "ratio_to_dp": statistics.median(samples) / dp}
+        result["inference"][name] = {
+            **summary(samples),
+            "ratio_to_dp": statistics.median(samples) / dp,
+        }
     if "DDPM-100" in args.schedules:
         result["ddpm_over_ddim"] = {
-            f"{name.split('|')[0]} {s}": result["inference"][name]["median"] / result["inference"][f"{name.split('|')[0]}|{s}"]["median"]
-            for name in result["inference"] if name.endswith("|DDPM-100")
-            for s in args.schedules if s != "DDPM-100"
+            f"{name.split('|')[0]} {s}": result["inference"][name]["median"]
+            / result["inference"][f"{name.split('|')[0]}|{s}"]["median"]
+            for name in result["inference"]
+            if name.endswith("|DDPM-100")
+            for s in args.schedules
+            if s != "DDPM-100"
         }
     else:
         result["ddpm_over_ddim"] = {}
     result["training"] = {}
     if not args.no_train:
-        train_times = interleaved(training_variants(args.train_batch), args.runs, args.warmup)
+        train_times = interleaved(
+            training_variants(args.train_batch), args.runs, args.warmup
+        )
         dp_rate = args.train_batch / statistics.median(train_times["dp"])
         for name, samples in train_times.items():
             rate = args.train_batch / statistics.median(samples)
-            row = {**summary(samples), "samples_per_s": rate, "ratio_to_dp": rate / dp_rate}
+            row = {
+                **summary(samples),
+                "samples_per_s": rate,
+                "ratio_to_dp": rate / dp_rate,
+            }
             if name != "dp":
-                row["target"] = f">= 1/{name.split('-')[1]} = {1 / int(name.split('-')[1]):.2f}"
+                row["target"] = (
+                    f">= 1/{name.split('-')[1]} = {1 / int(name.split('-')[1]):.2f}"
+                )
             result["training"][name] = row
     result["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
