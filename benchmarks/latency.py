@@ -68,9 +68,7 @@ SCHEDULES = {
 
 
 def features(keys: list[str]) -> dict[str, PolicyFeature]:
-    return {
-        k: PolicyFeature(type=SHAPES[k][0], shape=SHAPES[k][1]) for k in [STATE, *keys]
-    }
+    return {k: PolicyFeature(type=SHAPES[k][0], shape=SHAPES[k][1]) for k in [STATE, *keys]}
 
 
 def dp_policy() -> DiffusionPolicy:
@@ -102,14 +100,9 @@ def hemidiff_policy(n_experts: int) -> HemiDiffPolicy:
     return HemiDiffPolicy(config)
 
 
-def observation(
-    keys: list[str], batch_size: int, seed: int = 0
-) -> dict[str, torch.Tensor]:
+def observation(keys: list[str], batch_size: int, seed: int = 0) -> dict[str, torch.Tensor]:
     gen = torch.Generator().manual_seed(seed)
-    return {
-        k: torch.rand(batch_size, 2, *SHAPES[k][1], generator=gen) * 2 - 1
-        for k in [STATE, *keys]
-    }
+    return {k: torch.rand(batch_size, 2, *SHAPES[k][1], generator=gen) * 2 - 1 for k in [STATE, *keys]}
 
 
 _SCHEDULERS: dict = {}
@@ -150,9 +143,7 @@ def set_schedule(policy, schedule: str) -> None:
         policy.diffusion.num_inference_steps = steps
         _SCHEDULERS[(id(policy), schedule)] = policy.diffusion.noise_scheduler
     else:
-        policy.noise_scheduler = _SCHEDULERS[(id(policy), schedule)] = (
-            make_noise_scheduler(policy.config)
-        )
+        policy.noise_scheduler = _SCHEDULERS[(id(policy), schedule)] = make_noise_scheduler(policy.config)
 
 
 def batched_chunk(
@@ -200,24 +191,13 @@ def guidance_factory(policy: HemiDiffPolicy) -> Callable:
         load_robot_description,
     )
 
-    kinematics = BimanualKinematics(
-        load_robot_description(None), DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM
-    )
+    kinematics = BimanualKinematics(load_robot_description(None), DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM)
     rng = np.random.default_rng(0)
     phase = np.linspace(0, 1, 60)[:, None]
-    demos = [
-        (HOME_QPOS + 0.3 * np.sin(2 * np.pi * phase + rng.uniform(0, 6, 14))).astype(
-            np.float32
-        )
-        for _ in range(4)
-    ]
+    demos = [(HOME_QPOS + 0.3 * np.sin(2 * np.pi * phase + rng.uniform(0, 6, 14))).astype(np.float32) for _ in range(4)]
     stacked = np.concatenate(demos)
-    energy = CoordinationEnergy(
-        kinematics, torch.from_numpy(stacked.min(0)), torch.from_numpy(stacked.max(0))
-    )
-    guidance = CoordinationGuidance(
-        energy, DemonstrationReference.from_episodes(kinematics, demos), 1.0
-    )
+    energy = CoordinationEnergy(kinematics, torch.from_numpy(stacked.min(0)), torch.from_numpy(stacked.max(0)))
+    guidance = CoordinationGuidance(energy, DemonstrationReference.from_episodes(kinematics, demos), 1.0)
 
     def make(pol, batch):
         return guidance.chunk_guide(
@@ -230,9 +210,7 @@ def guidance_factory(policy: HemiDiffPolicy) -> Callable:
     return make
 
 
-def interleaved(
-    variants: dict[str, Callable], runs: int, warmup: int
-) -> dict[str, list[float]]:
+def interleaved(variants: dict[str, Callable], runs: int, warmup: int) -> dict[str, list[float]]:
     """Seconds per call of every variant, timed A B C A B C ... after `warmup` rounds."""
     for _ in range(warmup):
         for fn in variants.values():
@@ -256,9 +234,7 @@ def summary(samples: list[float]) -> dict:
     }
 
 
-def inference_variants(
-    schedules: list[str], compile: bool
-) -> tuple[dict[str, Callable], dict]:
+def inference_variants(schedules: list[str], compile: bool) -> tuple[dict[str, Callable], dict]:
     dp = dp_policy().eval()
     policies = {n: hemidiff_policy(n).eval() for n in EXPERTS}
     ensembles = {n: ExpertEnsemble(p.ema_model.experts) for n, p in policies.items()}
@@ -281,9 +257,7 @@ def inference_variants(
     dp_obs = observation([IMAGE], 1)
     obs3 = observation([KEY_OF[m] for m in EXPERTS[3]], 1)
     for schedule in schedules:
-        variants[f"dp|{schedule}"] = scheduled(
-            dp, schedule, lambda: dp.predict_action_chunk(dp_obs, noise=noise)
-        )
+        variants[f"dp|{schedule}"] = scheduled(dp, schedule, lambda: dp.predict_action_chunk(dp_obs, noise=noise))
         for n, policy in policies.items():
             obs = observation([KEY_OF[m] for m in EXPERTS[n]], 1)
             variants[f"hemidiff-{n}-loop|{schedule}"] = scheduled(
@@ -309,25 +283,17 @@ def inference_variants(
         variants[f"hemidiff-3-batched+guide|{schedule}"] = scheduled(
             guided,
             schedule,
-            lambda: batched_chunk(
-                guided, ensembles[3], obs3, noise, guide=make_guide(guided, obs3)
-            ),
+            lambda: batched_chunk(guided, ensembles[3], obs3, noise, guide=make_guide(guided, obs3)),
         )
     # the batched path reproduces the loop path's actions (same noise, same weights)
     with torch.no_grad():
         for n, policy in policies.items():
             set_schedule(policy, "DDIM-10")
             obs = observation([KEY_OF[m] for m in EXPERTS[n]], 1)
-            diff = policy.predict_action_chunk(obs, noise=noise) - batched_chunk(
-                policy, ensembles[n], obs, noise
-            )
-            meta[f"hemidiff-{n} max |loop - batched| action (DDIM-10)"] = float(
-                diff.abs().max()
-            )
+            diff = policy.predict_action_chunk(obs, noise=noise) - batched_chunk(policy, ensembles[n], obs, noise)
+            meta[f"hemidiff-{n} max |loop - batched| action (DDIM-10)"] = float(diff.abs().max())
     meta["hemidiff cond dims"] = {n: e.cond_dims for n, e in ensembles.items()}
-    meta["unet parameters per expert"] = sum(
-        p.numel() for p in policies[1].model.experts[0].unet.parameters()
-    )
+    meta["unet parameters per expert"] = sum(p.numel() for p in policies[1].model.experts[0].unet.parameters())
     return variants, meta
 
 
@@ -362,16 +328,12 @@ def training_variants(batch_size: int) -> dict[str, Callable]:
         looped = hemidiff_policy(n).train()
         variants[f"hemidiff-{n}-loop"] = step_fn(looped, data, True)
         batched = hemidiff_policy(n).train()
-        batched.model.expert_noise = ExpertEnsemble(
-            batched.model.experts
-        ).noise  # the wiring, on this instance
+        batched.model.expert_noise = ExpertEnsemble(batched.model.experts).noise  # the wiring, on this instance
         variants[f"hemidiff-{n}-batched"] = step_fn(batched, data, True)
     return variants
 
 
-def checkpoint_quality(
-    path: str, dataset: str, samples: int, schedules: list[str]
-) -> dict:
+def checkpoint_quality(path: str, dataset: str, samples: int, schedules: list[str]) -> dict:
     """Open-loop action error of DDIM-k vs DDPM-100 on a trained checkpoint (MSE to the dataset's normalised
     actions, and to the DDPM-100 chunk, over `samples` frames, same initial noise)."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -380,10 +342,7 @@ def checkpoint_quality(
     policy = HemiDiffPolicy.from_pretrained(path).eval()
     preprocessor, _ = make_pre_post_processors(policy.config, pretrained_path=path)
     fps = LeRobotDataset(dataset, root=dataset if Path(dataset).exists() else None).fps
-    delta = {
-        k: [i / fps for i in policy.config.observation_delta_indices]
-        for k in policy.config.input_features
-    }
+    delta = {k: [i / fps for i in policy.config.observation_delta_indices] for k in policy.config.input_features}
     delta[ACTION] = [i / fps for i in policy.config.action_delta_indices]
     data = LeRobotDataset(
         dataset,
@@ -395,12 +354,7 @@ def checkpoint_quality(
     errors = {s: {"to_dataset": [], "to_ddpm100": []} for s in schedules}
     start, n_act = policy.config.n_obs_steps - 1, policy.config.n_action_steps
     for i in indices:
-        item = preprocessor(
-            {
-                k: (v.unsqueeze(0) if torch.is_tensor(v) else v)
-                for k, v in data[int(i)].items()
-            }
-        )
+        item = preprocessor({k: (v.unsqueeze(0) if torch.is_tensor(v) else v) for k, v in data[int(i)].items()})
         target = item[ACTION][:, start : start + n_act]
         noise = torch.randn(
             1,
@@ -414,9 +368,7 @@ def checkpoint_quality(
             chunks[s] = policy.predict_action_chunk(item, noise=noise)
         for s in schedules:
             errors[s]["to_dataset"].append(float((chunks[s] - target).pow(2).mean()))
-            errors[s]["to_ddpm100"].append(
-                float((chunks[s] - chunks["DDPM-100"]).pow(2).mean())
-            )
+            errors[s]["to_ddpm100"].append(float((chunks[s] - chunks["DDPM-100"]).pow(2).mean()))
     return {s: {k: statistics.mean(v) for k, v in e.items()} for s, e in errors.items()}
 
 
@@ -430,11 +382,7 @@ def profile_steps(steps: int) -> str:
     unet = policy.ema_model.experts[0].unet
     conds = [torch.randn(1, d) for d in ensemble.cond_dims]
     sample, t = torch.randn(1, 16, 14), torch.tensor([50])
-    convs = sum(
-        p.numel()
-        for n, p in unet.named_parameters()
-        if "cond_encoder" not in n and "diffusion_step" not in n
-    )
+    convs = sum(p.numel() for n, p in unet.named_parameters() if "cond_encoder" not in n and "diffusion_step" not in n)
     lines = [
         (
             f"U-Net parameters per expert: {sum(p.numel() for p in unet.parameters())}, of which convolutions "
@@ -453,9 +401,7 @@ def profile_steps(steps: int) -> str:
             with profile() as prof:
                 for _ in range(steps):
                     fn()
-            total = (
-                sum(e.self_cpu_time_total for e in prof.key_averages()) / steps / 1e3
-            )
+            total = sum(e.self_cpu_time_total for e in prof.key_averages()) / steps / 1e3
             lines += [
                 f"### {name}: {total:.2f} ms self CPU per step ({steps} steps profiled)",
                 "",
@@ -479,18 +425,14 @@ def profile_steps(steps: int) -> str:
     with torch.no_grad():
         times = interleaved(
             {
-                "DP encoder (1 RGB camera)": lambda: (
-                    dp.diffusion._prepare_global_conditioning(dp_obs)
-                ),
+                "DP encoder (1 RGB camera)": lambda: dp.diffusion._prepare_global_conditioning(dp_obs),
                 "HemiDiff 3 encoders + router": hemidiff_encode,
             },
             20,
             3,
         )
     lines += ["### Per-chunk conditioning, median ms of 20 interleaved calls", ""]
-    lines += [
-        f"- {k}: {statistics.median(v) * 1e3:.1f} ms" for k, v in times.items()
-    ] + [""]
+    lines += [f"- {k}: {statistics.median(v) * 1e3:.1f} ms" for k, v in times.items()] + [""]
     lines += [
         "### One 256-channel kernel-5 convolution (T = 4) of 3 experts, median us of 200 interleaved calls",
         "",
@@ -500,26 +442,18 @@ def profile_steps(steps: int) -> str:
         torch.randn(3, 256),
         torch.randn(3, 1, 256, 4),
     )
-    conv = torch.func.vmap(
-        lambda w, b, xx: torch.nn.functional.conv1d(xx, w, b, padding=2)
-    )
+    conv = torch.func.vmap(lambda w, b, xx: torch.nn.functional.conv1d(xx, w, b, padding=2))
     matmul = weight.reshape(3, 256, -1).transpose(1, 2)
 
     def unfold_bmm():
-        cols = (
-            torch.nn.functional.pad(x, (2, 2))
-            .unfold(-1, 5, 1)
-            .permute(0, 1, 3, 2, 4)
-            .reshape(3, 4, -1)
-        )
+        cols = torch.nn.functional.pad(x, (2, 2)).unfold(-1, 5, 1).permute(0, 1, 3, 2, 4).reshape(3, 4, -1)
         return torch.baddbmm(bias[:, None], cols, matmul)
 
     with torch.no_grad():
         times = interleaved(
             {
                 "loop of conv1d": lambda: [
-                    torch.nn.functional.conv1d(x[i], weight[i], bias[i], padding=2)
-                    for i in range(3)
+                    torch.nn.functional.conv1d(x[i], weight[i], bias[i], padding=2) for i in range(3)
                 ],
                 "vmap(conv1d) (grouped conv)": lambda: conv(weight, bias, x),
                 "unfold + baddbmm (ExpertEnsemble)": unfold_bmm,
@@ -563,14 +497,11 @@ def markdown(result: dict) -> str:
         cells = []
         for s in result["schedules"]:
             r = result["inference"].get(f"{name}|{s}")
-            cells.append(
-                f"{r['median'] * 1e3:.0f} ({r['ratio_to_dp']:.2f}x DP)" if r else "-"
-            )
+            cells.append(f"{r['median'] * 1e3:.0f} ({r['ratio_to_dp']:.2f}x DP)" if r else "-")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "DDPM-100 / DDIM-k per chunk: "
-        + ", ".join(f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()),
+        "DDPM-100 / DDIM-k per chunk: " + ", ".join(f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()),
         "",
     ]
     lines += [
@@ -583,17 +514,13 @@ def markdown(result: dict) -> str:
         "|---|---|---|---|",
     ]
     for name, r in result["training"].items():
-        lines.append(
-            f"| {name} | {r['samples_per_s']:.1f} | {r['ratio_to_dp']:.2f} | {r.get('target', '-')} |"
-        )
+        lines.append(f"| {name} | {r['samples_per_s']:.1f} | {r['ratio_to_dp']:.2f} | {r.get('target', '-')} |")
     lines += ["", "Checks: " + json.dumps(result["meta"]), ""]
     return "\n".join(lines)
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
         "--quick",
         action="store_true",
@@ -603,9 +530,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--train-batch", type=int, default=8)
-    parser.add_argument(
-        "--schedules", nargs="+", default=list(SCHEDULES), choices=list(SCHEDULES)
-    )
+    parser.add_argument("--schedules", nargs="+", default=list(SCHEDULES), choices=list(SCHEDULES))
     parser.add_argument(
         "--only",
         help="regular expression: time only the inference variants 'name|schedule' it matches",
@@ -616,16 +541,12 @@ def main() -> None:
         action="store_true",
         help="add a torch.compile'd 3-expert batched variant",
     )
-    parser.add_argument(
-        "--out", default=str(RESULTS / "latency"), help="writes OUT.json and OUT.md"
-    )
+    parser.add_argument("--out", default=str(RESULTS / "latency"), help="writes OUT.json and OUT.md")
     parser.add_argument(
         "--checkpoint",
         help="trained HemiDiff checkpoint: measure DDIM-k quality vs DDPM-100",
     )
-    parser.add_argument(
-        "--dataset", help="LeRobot dataset (repo id or local root) for --checkpoint"
-    )
+    parser.add_argument("--dataset", help="LeRobot dataset (repo id or local root) for --checkpoint")
     parser.add_argument("--quality-samples", type=int, default=64)
     parser.add_argument(
         "--profile",
@@ -644,13 +565,9 @@ def main() -> None:
     if args.checkpoint:
         if not args.dataset:
             parser.error("--checkpoint needs --dataset")
-        quality = checkpoint_quality(
-            args.checkpoint, args.dataset, args.quality_samples, args.schedules
-        )
+        quality = checkpoint_quality(args.checkpoint, args.dataset, args.quality_samples, args.schedules)
         print(json.dumps(quality, indent=2))
-        Path(args.out + "_quality.json").write_text(
-            json.dumps(quality, indent=2) + "\n"
-        )
+        Path(args.out + "_quality.json").write_text(json.dumps(quality, indent=2) + "\n")
         return
 
     result = {
@@ -688,9 +605,7 @@ def main() -> None:
         result["ddpm_over_ddim"] = {}
     result["training"] = {}
     if not args.no_train:
-        train_times = interleaved(
-            training_variants(args.train_batch), args.runs, args.warmup
-        )
+        train_times = interleaved(training_variants(args.train_batch), args.runs, args.warmup)
         dp_rate = args.train_batch / statistics.median(train_times["dp"])
         for name, samples in train_times.items():
             rate = args.train_batch / statistics.median(samples)
@@ -700,9 +615,7 @@ def main() -> None:
                 "ratio_to_dp": rate / dp_rate,
             }
             if name != "dp":
-                row["target"] = (
-                    f">= 1/{name.split('-')[1]} = {1 / int(name.split('-')[1]):.2f}"
-                )
+                row["target"] = f">= 1/{name.split('-')[1]} = {1 / int(name.split('-')[1]):.2f}"
             result["training"][name] = row
     result["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

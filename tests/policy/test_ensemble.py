@@ -50,9 +50,7 @@ def inputs(policy, batch_size=3, seed=0):
     gen = torch.Generator().manual_seed(seed)
     conds, _ = policy.model.encode(random_batch(policy.config, batch_size, seed=seed))
     noisy = torch.randn(batch_size, policy.config.horizon, ACTION_DIM, generator=gen)
-    timesteps = torch.randint(
-        0, policy.config.num_train_timesteps, (batch_size,), generator=gen
-    )
+    timesteps = torch.randint(0, policy.config.num_train_timesteps, (batch_size,), generator=gen)
     return noisy, timesteps, conds
 
 
@@ -97,9 +95,7 @@ def test_whole_reverse_loop_gives_the_same_actions(policy, scheduler_type, steps
             return policy.model.composed_noise(sample, t.expand(3), conds, weights)
 
         def batched(sample, t):
-            return compose_noise(
-                denoiser.at(sample, t), *weights, policy.model.arm_masks
-            )
+            return compose_noise(denoiser.at(sample, t), *weights, policy.model.arm_masks)
 
         runs = [
             reverse_diffusion(
@@ -124,20 +120,12 @@ def test_gradients_match_the_loop(policy):
     for fn in (policy.model.expert_noise, ExpertEnsemble(policy.model.experts).noise):
         policy.model.zero_grad()
         ((fn(noisy, timesteps, conds) - target) ** 2).sum().backward()
-        grads.append(
-            {
-                n: p.grad.clone()
-                for n, p in policy.model.experts.named_parameters()
-                if p.grad is not None
-            }
-        )
+        grads.append({n: p.grad.clone() for n, p in policy.model.experts.named_parameters() if p.grad is not None})
     assert grads[0].keys() == grads[1].keys() and len(grads[0]) > 0
     unet_grads = [n for n in grads[0] if ".unet." in n]
     assert unet_grads and all(".unet." in n for n in grads[1])
     for name in grads[0]:
-        torch.testing.assert_close(
-            grads[1][name], grads[0][name], atol=1e-4, rtol=1e-4, msg=name
-        )
+        torch.testing.assert_close(grads[1][name], grads[0][name], atol=1e-4, rtol=1e-4, msg=name)
 
 
 def test_cached_weights_follow_ema_optimizer_and_load_state_dict(policy):
@@ -145,15 +133,11 @@ def test_cached_weights_follow_ema_optimizer_and_load_state_dict(policy):
     noisy, timesteps, conds = inputs(policy)
     with torch.no_grad():
         before = ensemble.noise(noisy, timesteps, conds)
-        assert (
-            ensemble.stacked() is ensemble.stacked()
-        )  # cached while weights are unchanged
+        assert ensemble.stacked() is ensemble.stacked()  # cached while weights are unchanged
 
         other = copy.deepcopy(policy.model)
         perturb(other, seed=5)
-        ema_update(
-            policy.model, other, decay=0.5
-        )  # in-place, as HemiDiffPolicy.update()
+        ema_update(policy.model, other, decay=0.5)  # in-place, as HemiDiffPolicy.update()
         after_ema = ensemble.noise(noisy, timesteps, conds)
         assert not torch.allclose(after_ema, before)
         torch.testing.assert_close(
@@ -164,9 +148,7 @@ def test_cached_weights_follow_ema_optimizer_and_load_state_dict(policy):
         )
 
     optimizer = torch.optim.SGD(policy.model.experts.parameters(), lr=0.1)
-    (
-        (policy.model.expert_noise(noisy, timesteps, [c.detach() for c in conds])) ** 2
-    ).mean().backward()
+    ((policy.model.expert_noise(noisy, timesteps, [c.detach() for c in conds])) ** 2).mean().backward()
     optimizer.step()
     with torch.no_grad():
         torch.testing.assert_close(
@@ -203,19 +185,10 @@ def test_loop_fallback_when_architectures_differ():
     batch = random_batch(config, 3)
     with torch.no_grad():
         conds = [expert.encoder(batch) for expert in experts]
-        expected = torch.stack(
-            [e(noisy, timesteps, c) for e, c in zip(experts, conds, strict=True)]
-        )
-        torch.testing.assert_close(
-            ensemble.noise(noisy, timesteps, conds), expected, atol=0, rtol=0
-        )
+        expected = torch.stack([e(noisy, timesteps, c) for e, c in zip(experts, conds, strict=True)])
+        torch.testing.assert_close(ensemble.noise(noisy, timesteps, conds), expected, atol=0, rtol=0)
         denoiser = ensemble.prepare_chunk(conds, torch.tensor([9, 4]))
-        step = torch.stack(
-            [
-                e(noisy, torch.full((3,), 4), c)
-                for e, c in zip(experts, conds, strict=True)
-            ]
-        )
+        step = torch.stack([e(noisy, torch.full((3,), 4), c) for e, c in zip(experts, conds, strict=True)])
         torch.testing.assert_close(denoiser.at(noisy, 4), step, atol=0, rtol=0)
 
 
@@ -224,9 +197,7 @@ def test_gradient_checkpointing_in_training_uses_the_loop():
     ensemble = ExpertEnsemble(policy.model.experts)
     noisy, timesteps, conds = inputs(policy)
     calls = []
-    hook = policy.model.experts[0].unet.register_forward_hook(
-        lambda *args: calls.append(1)
-    )
+    hook = policy.model.experts[0].unet.register_forward_hook(lambda *args: calls.append(1))
     ensemble.noise(noisy, timesteps, conds)
     hook.remove()
     assert calls == [1]

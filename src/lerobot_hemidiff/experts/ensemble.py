@@ -25,9 +25,7 @@ from torch import Tensor, nn
 
 def residual_blocks(unet: nn.Module) -> list[DiffusionConditionalResidualBlock1d]:
     """The U-Net's FiLM residual blocks in the order its forward pass uses them."""
-    blocks = [b for down in unet.down_modules for b in down[:2]] + list(
-        unet.mid_modules
-    )
+    blocks = [b for down in unet.down_modules for b in down[:2]] + list(unet.mid_modules)
     return blocks + [b for up in unet.up_modules for b in up[:2]]
 
 
@@ -41,16 +39,12 @@ def _signature(unet: nn.Module) -> tuple:
     shapes = tuple(
         (
             name,
-            tuple(p.shape[:1])
-            if name.endswith("cond_encoder.1.weight")
-            else tuple(p.shape),
+            tuple(p.shape[:1]) if name.endswith("cond_encoder.1.weight") else tuple(p.shape),
         )
         for name, p in unet.named_parameters()
     )
     types = tuple(type(m).__name__ for m in unet.modules())
-    norms = tuple(
-        (m.num_groups, m.eps) for m in unet.modules() if isinstance(m, nn.GroupNorm)
-    )
+    norms = tuple((m.num_groups, m.eps) for m in unet.modules() if isinstance(m, nn.GroupNorm))
     scales = tuple(b.use_film_scale_modulation for b in residual_blocks(unet))
     return shapes, types, norms, scales
 
@@ -58,9 +52,7 @@ def _signature(unet: nn.Module) -> tuple:
 def _conv_weights(convs: list[nn.Module]) -> dict:
     """Stacked Conv1d (or ConvTranspose1d, as the equivalent Conv1d) weights as (N, C_in * k, C_out) matmuls."""
     conv = convs[0]
-    if isinstance(
-        conv, nn.ConvTranspose1d
-    ):  # == Conv1d over the zero-dilated input with the flipped kernel
+    if isinstance(conv, nn.ConvTranspose1d):  # == Conv1d over the zero-dilated input with the flipped kernel
         weight = torch.stack([c.weight.flip(-1).transpose(0, 1) for c in convs])
         dilate, padding = conv.stride[0], conv.kernel_size[0] - 1 - conv.padding[0]
         stride = 1
@@ -85,13 +77,9 @@ def _conv(x: Tensor, p: dict) -> Tensor:
         spread = x.new_zeros(n, b, (t - 1) * p["dilate"] + 1, c)
         spread[:, :, :: p["dilate"]] = x
         x = spread
-    x = F.pad(x, (0, 0, p["padding"], p["padding"])).unfold(
-        2, p["kernel"], p["stride"]
-    )  # (N, B, T', C_in, k)
+    x = F.pad(x, (0, 0, p["padding"], p["padding"])).unfold(2, p["kernel"], p["stride"])  # (N, B, T', C_in, k)
     n, b, t = x.shape[:3]
-    return torch.baddbmm(p["bias"][:, None], x.reshape(n, b * t, -1), p["weight"]).view(
-        n, b, t, -1
-    )
+    return torch.baddbmm(p["bias"][:, None], x.reshape(n, b * t, -1), p["weight"]).view(n, b, t, -1)
 
 
 def _norm_weights(norms: list[nn.GroupNorm]) -> dict:
@@ -110,11 +98,7 @@ def _conv_block(x: Tensor, p: dict) -> Tensor:
     groups = x.view(n, b, t, p["norm"]["groups"], -1)
     var, mean = torch.var_mean(groups, dim=(2, 4), keepdim=True, correction=0)
     x = ((groups - mean) * torch.rsqrt(var + p["norm"]["eps"])).view(n, b, t, c)
-    return F.mish(
-        torch.addcmul(
-            p["norm"]["bias"][:, None, None], x, p["norm"]["weight"][:, None, None]
-        )
-    )
+    return F.mish(torch.addcmul(p["norm"]["bias"][:, None, None], x, p["norm"]["weight"][:, None, None]))
 
 
 def _conv_block_weights(blocks: list[nn.Module]) -> dict:
@@ -129,9 +113,7 @@ def _residual_weights(blocks: list[DiffusionConditionalResidualBlock1d]) -> dict
     return {
         "conv1": _conv_block_weights([b.conv1 for b in blocks]),
         "conv2": _conv_block_weights([b.conv2 for b in blocks]),
-        "residual": None
-        if isinstance(residual, nn.Identity)
-        else _conv_weights([b.residual_conv for b in blocks]),
+        "residual": None if isinstance(residual, nn.Identity) else _conv_weights([b.residual_conv for b in blocks]),
         "channels": blocks[0].out_channels,
         "scale": blocks[0].use_film_scale_modulation,
     }
@@ -141,9 +123,7 @@ def _residual(x: Tensor, p: dict, film: Tensor) -> Tensor:
     """lerobot's DiffusionConditionalResidualBlock1d with its FiLM terms given (N, B, F_block)."""
     out = _conv_block(x, p["conv1"])
     if p["scale"]:
-        out = torch.addcmul(
-            film[:, :, None, p["channels"] :], out, film[:, :, None, : p["channels"]]
-        )
+        out = torch.addcmul(film[:, :, None, p["channels"] :], out, film[:, :, None, : p["channels"]])
     else:
         out = out + film[:, :, None]
     out = _conv_block(out, p["conv2"])
@@ -156,17 +136,13 @@ class ChunkDenoiser:
     `__call__(sample (B, T, A), step_index) -> (N, B, T, A)`; `at(sample, t)` takes a timestep of the schedule.
     """
 
-    def __init__(
-        self, ensemble: ExpertEnsemble, conds: list[Tensor], timesteps: Tensor
-    ):
+    def __init__(self, ensemble: ExpertEnsemble, conds: list[Tensor], timesteps: Tensor):
         self.ensemble, self.conds = ensemble, conds
         self.timesteps = timesteps.reshape(-1)
         self.index = {int(t): i for i, t in enumerate(self.timesteps.tolist())}
         if ensemble.batched:
             self.stacked = ensemble.stacked()
-            self.film = ensemble.film(
-                self.stacked, self.timesteps, conds
-            )  # (N, S, B, F)
+            self.film = ensemble.film(self.stacked, self.timesteps, conds)  # (N, S, B, F)
 
     def __call__(self, sample: Tensor, step_index: int) -> Tensor:
         if not self.ensemble.batched:
@@ -191,17 +167,10 @@ class ExpertEnsemble:
         unets = [e.unet for e in experts]
         self.batched = len({_signature(u) for u in unets}) == 1
         self.embed_dim = unets[0].diffusion_step_encoder[0].dim
-        self.cond_dims = [
-            _film_layer(residual_blocks(u)[0]).in_features - self.embed_dim
-            for u in unets
-        ]
+        self.cond_dims = [_film_layer(residual_blocks(u)[0]).in_features - self.embed_dim for u in unets]
         self._cache_key: tuple | None = None
         self._cache: dict | None = None
-        self._convolve = (
-            torch.compile(self._convolve_eager, dynamic=False)
-            if compile
-            else self._convolve_eager
-        )
+        self._convolve = torch.compile(self._convolve_eager, dynamic=False) if compile else self._convolve_eager
 
     # ------------------------------------------------------------------ public API
     def noise(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor]) -> Tensor:
@@ -209,9 +178,7 @@ class ExpertEnsemble:
         if not self.batched or self._checkpointing():
             return self.loop(noisy, timesteps, conds)
         stacked = self.stacked()
-        return self.convolve(
-            stacked, noisy, self.film(stacked, timesteps, conds, per_sample=True)
-        )
+        return self.convolve(stacked, noisy, self.film(stacked, timesteps, conds, per_sample=True))
 
     def prepare_chunk(self, conds: list[Tensor], timesteps: Tensor) -> ChunkDenoiser:
         """A denoiser for one chunk: conditioning N x (B, D_i), the schedule's timesteps (S,)."""
@@ -219,9 +186,7 @@ class ExpertEnsemble:
 
     def loop(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor]) -> Tensor:
         """The reference path: one expert after another (N, B, T, A)."""
-        return torch.stack(
-            [e(noisy, timesteps, c) for e, c in zip(self.experts, conds, strict=True)]
-        )
+        return torch.stack([e(noisy, timesteps, c) for e, c in zip(self.experts, conds, strict=True)])
 
     # ------------------------------------------------------------------ batched internals
     def stacked(self) -> dict:
@@ -242,9 +207,7 @@ class ExpertEnsemble:
         film_weight, film_bias = [], []
         for unet, dim in zip(unets, self.cond_dims, strict=True):
             layers = [_film_layer(b) for b in residual_blocks(unet)]
-            film_weight.append(
-                F.pad(torch.cat([layer.weight for layer in layers]), (0, width - dim))
-            )
+            film_weight.append(F.pad(torch.cat([layer.weight for layer in layers]), (0, width - dim)))
             film_bias.append(torch.cat([layer.bias for layer in layers]))
         steps = [u.diffusion_step_encoder for u in unets]
         final = [u.final_conv for u in unets]
@@ -256,28 +219,17 @@ class ExpertEnsemble:
                 )
                 for i in (1, 3)
             ],
-            "film_weight": torch.stack(film_weight).transpose(
-                1, 2
-            ),  # (N, E + max D_i, F)
+            "film_weight": torch.stack(film_weight).transpose(1, 2),  # (N, E + max D_i, F)
             "film_bias": torch.stack(film_bias),
-            "film_widths": [
-                _film_layer(b).out_features for b in residual_blocks(unets[0])
-            ],
-            "blocks": [
-                _residual_weights(list(bs))
-                for bs in zip(*(residual_blocks(u) for u in unets), strict=True)
-            ],
+            "film_widths": [_film_layer(b).out_features for b in residual_blocks(unets[0])],
+            "blocks": [_residual_weights(list(bs)) for bs in zip(*(residual_blocks(u) for u in unets), strict=True)],
             "down": [
                 None if isinstance(ms[0], nn.Identity) else _conv_weights(list(ms))
-                for ms in zip(
-                    *([d[2] for d in u.down_modules] for u in unets), strict=True
-                )
+                for ms in zip(*([d[2] for d in u.down_modules] for u in unets), strict=True)
             ],
             "up": [
                 None if isinstance(ms[0], nn.Identity) else _conv_weights(list(ms))
-                for ms in zip(
-                    *([d[2] for d in u.up_modules] for u in unets), strict=True
-                )
+                for ms in zip(*([d[2] for d in u.up_modules] for u in unets), strict=True)
             ],
             "n_mid": len(unets[0].mid_modules),
             "final": (
@@ -295,29 +247,15 @@ class ExpertEnsemble:
     ) -> Tensor:
         """FiLM terms of every block: (N, B, F) for per-sample timesteps (B,), else (N, S, B, F) for S steps."""
         width = max(self.cond_dims)
-        cond = torch.stack(
-            [F.pad(c, (0, width - c.shape[-1])) for c in conds]
-        )  # (N, B, max D_i)
-        embed = self.experts[0].unet.diffusion_step_encoder[0](
-            timesteps.to(cond.device)
-        )  # (S, E) sinusoidal
+        cond = torch.stack([F.pad(c, (0, width - c.shape[-1])) for c in conds])  # (N, B, max D_i)
+        embed = self.experts[0].unet.diffusion_step_encoder[0](timesteps.to(cond.device))  # (S, E) sinusoidal
         (w1, b1), (w2, b2) = stacked["step"]
-        hidden = F.mish(
-            torch.baddbmm(
-                b1[:, None], embed.expand(len(conds), -1, -1), w1.transpose(1, 2)
-            )
-        )
+        hidden = F.mish(torch.baddbmm(b1[:, None], embed.expand(len(conds), -1, -1), w1.transpose(1, 2)))
         embed = torch.baddbmm(b2[:, None], hidden, w2.transpose(1, 2))  # (N, S, E)
         weight = stacked["film_weight"]
         step_term = torch.bmm(F.mish(embed), weight[:, : self.embed_dim])
-        cond_term = torch.baddbmm(
-            stacked["film_bias"][:, None], F.mish(cond), weight[:, self.embed_dim :]
-        )
-        return (
-            step_term + cond_term
-            if per_sample
-            else step_term[:, :, None] + cond_term[:, None]
-        )
+        cond_term = torch.baddbmm(stacked["film_bias"][:, None], F.mish(cond), weight[:, self.embed_dim :])
+        return step_term + cond_term if per_sample else step_term[:, :, None] + cond_term[:, None]
 
     def convolve(self, stacked: dict, sample: Tensor, film: Tensor) -> Tensor:
         """The convolutions of every expert at one step: (B, T, A), FiLM (N, B, F) -> (N, B, T, A)."""
@@ -330,24 +268,17 @@ class ExpertEnsemble:
         x = sample.expand(film.shape[0], -1, -1, -1)
         skips = []
         for down in stacked["down"]:
-            x = _residual(
-                _residual(x, next(blocks), next(films)), next(blocks), next(films)
-            )
+            x = _residual(_residual(x, next(blocks), next(films)), next(blocks), next(films))
             skips.append(x)
             x = x if down is None else _conv(x, down)
         for _ in range(stacked["n_mid"]):
             x = _residual(x, next(blocks), next(films))
         for up in stacked["up"]:
             x = torch.cat((x, skips.pop()), dim=-1)
-            x = _residual(
-                _residual(x, next(blocks), next(films)), next(blocks), next(films)
-            )
+            x = _residual(_residual(x, next(blocks), next(films)), next(blocks), next(films))
             x = x if up is None else _conv(x, up)
         block, head = stacked["final"]
         return _conv(_conv_block(x, block), head)
 
     def _checkpointing(self) -> bool:
-        return any(
-            e.unet.config.gradient_checkpointing and e.unet.training
-            for e in self.experts
-        )
+        return any(e.unet.config.gradient_checkpointing and e.unet.training for e in self.experts)
