@@ -65,11 +65,20 @@ def commit(folder: Path, message: str) -> None:
 
 
 def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path, git: bool) -> None:
-    """Per task, try the calibration grid in order with LeRobot diffusion until success is within the target."""
+    """Per task, try the calibration grid in order with LeRobot diffusion until success is within the target;
+    every run is saved (and committed with `git`) as it finishes."""
     c = protocol["calibration"]
     path = out / "calibration.json"
     cal = load_json(path, {"protocol": name, "target": c["target"], "runs": {}, "chosen": {}})
     low, high = c["target"]
+
+    def save(message: str) -> None:
+        path.write_text(json.dumps(cal, indent=2))
+        (out / "calibration.md").write_text(calibration_markdown(cal))
+        print(f"reproduce: calibration {message}", flush=True)
+        if git:
+            commit(out, f"reproduce {name}: calibration {message}")
+
     for task in tasks:
         runs = cal["runs"].setdefault(task, {})
         for setting in c["grid"]:
@@ -80,16 +89,14 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
                     work, protocol, "diffusion", task, checkpoint, setting["difficulty"], c["eval_episodes"]
                 )
                 runs[key] = {**result, "setting": setting, "train_seconds": round(seconds, 1)}
+                save(f"{task} {key}")
             if low <= runs[key]["success_rate"] <= high:
                 cal["chosen"][task] = {"key": key, **setting, "in_target": True}
                 break
         else:
             key = min(runs, key=lambda k: abs(runs[k]["success_rate"] - (low + high) / 2))
             cal["chosen"][task] = {"key": key, **runs[key]["setting"], "in_target": False}
-        path.write_text(json.dumps(cal, indent=2))
-        (out / "calibration.md").write_text(calibration_markdown(cal))
-        if git:
-            commit(out, f"reproduce {name}: calibration of {task}")
+        save(f"{task} chosen {cal['chosen'][task]['key']}")
     print(calibration_markdown(cal))
 
 

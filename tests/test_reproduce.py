@@ -112,7 +112,8 @@ def test_micro_end_to_end_and_resume(tmp_path):
     # A rerun redoes nothing; dropping one robustness cell reruns only that evaluation, not the training.
     trained = sorted((work / "train").rglob("model.safetensors"))
     stamps = [p.stat().st_mtime for p in trained]
-    assert "reproduce: report regenerated" in _run(work, out)
+    rerun = _run(work, out)
+    assert rerun.count("done, skipped") == 5 and "reproduce: report regenerated" in rerun  # 2+2 evals, diagnostics
     assert json.loads((out / "results.json").read_text())["cells"] == results["cells"]
     del results["robustness"]["hemidiff"][task]["modality_dropped"]
     (out / "results.json").write_text(json.dumps(results))
@@ -120,6 +121,6 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert (
         "hemidiff / LiftTray-v0 done, skipped" in log and "reproduce: hemidiff / LiftTray-v0 / modality_dropped" in log
     )
-    assert log.count("done, skipped") == 6  # 2 nominal + 1 robustness + 1 diagnostics ... of 7 cells, one redone
+    assert log.count("done, skipped") == 4  # the other four cells
     assert [p.stat().st_mtime for p in trained] == stamps
     assert json.loads((out / "results.json").read_text())["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
