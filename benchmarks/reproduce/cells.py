@@ -78,9 +78,17 @@ def demos(work: Path, protocol: dict, task: str, difficulty: str, episodes: int)
 
 
 def policy_flags(protocol: dict, method: Method, steps: int) -> list[str]:
-    """The protocol's size flags for the method's policy type, then the method's own flags."""
+    """The protocol's size flags for the method's policy type, then the method's own flags. LeRobot's own policies
+    get `input_features` = state + the protocol's cameras (VQ-BeT counts every input feature as one token type)."""
     sized = [a.format(vqvae_steps=max(1, steps // 4)) for a in protocol["policy_args"][method.policy_type]]
-    return [f"--policy.type={method.policy_type}", *sized, *method.flags]
+    flags = [f"--policy.type={method.policy_type}", *sized, *method.flags]
+    if method.policy_type != "hemidiff":
+        s = protocol["sensors"]
+        features = {"observation.state": {"type": "STATE", "shape": [14]}} | {
+            f"observation.images.{cam}": {"type": "VISUAL", "shape": [3, *s["image_size"]]} for cam in s["cameras"]
+        }
+        flags.append(f"--policy.input_features={json.dumps(features)}")
+    return flags
 
 
 def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict) -> tuple[Path, float]:
