@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> None:
     composed = work / "composed"
     if not (composed / "model.safetensors").exists():
         run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--expert", f"rgb={rgb}", "--expert",
-             f"tactile={tactile}", "--out", composed], work / "logs" / "compose.log")
+             f"tactile={tactile}", "--reference-dataset", paired_data, "--out", composed], work / "logs" / "compose.log")
     router = timed("train_router", train, work, "router",
                    [f"--policy.path={composed}", "--policy.train_router_only=true",
                     f"--dataset.repo_id=local/paired", f"--dataset.root={paired_data}"], p)

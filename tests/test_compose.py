@@ -139,7 +139,9 @@ def test_asymmetric_router_is_fresh_and_experts_keep_their_sampling_weights(expe
     [
         ({"horizon": 16}, None, "experts 'rgb' and 'tactile' differ in horizon: 8 vs 16"),
         ({"num_train_timesteps": 20}, None, "differ in num_train_timesteps: 10 vs 20"),
-        ({"left_arm_dims": list(range(7, 14)), "right_arm_dims": list(range(7))}, None, "differ in left_arm_dims"),
+        ({"left_arm_dims": list(range(7, 14)), "right_arm_dims": list(range(7)),
+          "left_arm_joint_dims": list(range(7, 13)), "right_arm_joint_dims": list(range(6))}, None,
+         "differ in left_arm_dims"),
         ({}, ("action", "max", 0.5), r"differ in action normalisation \(action\.max\)"),
         ({}, ("observation.state", "min", -0.5), r"differ in normalisation of observation\.state \(observation\.state\.min\)"),
     ],
@@ -178,7 +180,8 @@ def test_cli_reports_bad_arguments_as_errors(experts, tmp_path, capsys):
 def test_router_only_training_through_lerobot_train_leaves_experts_bitwise_unchanged(experts, dataset, tmp_path):
     composed = tmp_path / "composed"
     subprocess.run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--expert", f"rgb={experts['rgb'][1]}",
-                    "--expert", f"tactile={experts['tactile'][1]}", "--out", str(composed)], check=True, env=ENV)
+                    "--expert", f"tactile={experts['tactile'][1]}", "--reference-dataset", str(dataset[0]),
+                    "--out", str(composed)], check=True, env=ENV)
     out_dir = tmp_path / "train"
     cmd = [
         BIN / "lerobot-train", f"--policy.path={composed}", "--policy.train_router_only=true",

@@ -33,6 +33,7 @@ import torch
 from lerobot.configs.types import PolicyFeature
 from lerobot.datasets.compute_stats import aggregate_stats
 from lerobot.datasets.io_utils import load_stats, write_stats
+from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot.datasets.utils import STATS_PATH
 from lerobot.policies.factory import make_pre_post_processors
 from lerobot.processor import NormalizerProcessorStep, UnnormalizerProcessorStep
@@ -68,6 +69,7 @@ class Source:
     weights: dict[str, Tensor]  # the expert's sampling weights, keys relative to `experts.<index>.`
     input_stats: Stats  # the normaliser's statistics (observations and action)
     output_stats: Stats  # the unnormaliser's statistics (action)
+    reference: dict[str, Tensor]  # the coordination reference buffers (`coordination.reference.*`)
 
     @property
     def read_keys(self) -> list[str]:
@@ -124,8 +126,9 @@ def load_source(name: str, path: Path) -> Source:
         raise ValueError(f"Expert {name!r}: {path}/model.safetensors has no tensors under {prefix!r}.")
     pre, post = make_pre_post_processors(config, pretrained_path=str(path))
     spec = dataclasses.replace(copy.deepcopy(config.experts[index]), name=name)
+    reference = {k: v for k, v in state.items() if k.startswith("coordination.reference.")}
     return Source(name, path, config, spec, weights, _stats_of(pre, NormalizerProcessorStep),
-                  _stats_of(post, UnnormalizerProcessorStep))
+                  _stats_of(post, UnnormalizerProcessorStep), reference)
 
 
 def _plain(value):
@@ -225,8 +228,11 @@ def compose(
     router_mode: str = "asymmetric",
     fixed_weights: list[float] | None = None,
     seed: int = 0,
+    reference_dataset: Path | None = None,
 ) -> Path:
-    """Write one HemiDiff checkpoint to `out` from (name, checkpoint path) pairs; returns `out`."""
+    """Write one HemiDiff checkpoint to `out` from (name, checkpoint path) pairs; returns `out`. The coordination
+    reference comes from `reference_dataset` (a LeRobot dataset root) if given, else from the first expert's checkpoint.
+    """
     if len(experts) < 2:
         raise ValueError(f"Compose needs at least two --expert NAME=PATH, got {len(experts)}.")
     names = [name for name, _ in experts]
@@ -239,10 +245,15 @@ def compose(
     sources = [load_source(name, path) for name, path in experts]
     check_compatible(sources)
     config = composed_config(sources, router_mode, fixed_weights or [])
+    input_stats = _union_stats(sources, "input_stats", lambda s: [ACTION, *s.read_keys])
+    output_stats = _union_stats(sources, "output_stats", lambda s: [ACTION])
+    meta = LeRobotDatasetMetadata("local/reference", root=reference_dataset) if reference_dataset else None
 
     torch.manual_seed(seed)
-    policy = HemiDiffPolicy(config)
+    policy = HemiDiffPolicy(config, dataset_stats=input_stats, dataset_meta=meta)
     state = policy.state_dict()
+    if meta is None:
+        state.update(sources[0].reference)
     copies = ["model", "ema_model"] if policy.ema_model is not None else ["model"]
     for i, source in enumerate(sources):
         expected = {k[len(f"model.experts.{i}."):]: v for k, v in state.items() if k.startswith(f"model.experts.{i}.")}
@@ -251,8 +262,6 @@ def compose(
             state.update({f"{copy_name}.experts.{i}.{k}": v.clone() for k, v in source.weights.items()})
     policy.load_state_dict(state, strict=True)
 
-    input_stats = _union_stats(sources, "input_stats", lambda s: [ACTION, *s.read_keys])
-    output_stats = _union_stats(sources, "output_stats", lambda s: [ACTION])
     features = {**config.input_features, **config.output_features}
     pre, post = make_pre_post_processors(
         sources[0].config,
@@ -304,6 +313,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--fixed-weights", type=float, nargs="+", default=[],
                         help="router_mode=fixed: N weights (both arms) or 2N (left arm's N, then right arm's N)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the router's initialisation")
+    parser.add_argument("--reference-dataset", type=Path, default=None, metavar="DATASET_ROOT",
+                        help="dataset giving the coordination reference (default: the first expert's); pass the "
+                             "router's training dataset when training the router with lerobot-train")
     parser.add_argument("--out", type=Path, help="output checkpoint directory (with --expert)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
@@ -315,7 +327,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.out is None:
             raise ValueError("--out DIR is required to compose experts.")
         out = compose([parse_expert(e) for e in args.expert], args.out, args.router_mode, args.fixed_weights,
-                      args.seed)
+                      args.seed, args.reference_dataset)
     except ValueError as err:
         parser.exit(2, f"hemidiff-compose: error: {err}\n")
     print(out)
