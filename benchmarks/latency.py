@@ -169,7 +169,6 @@ def batched_chunk(
         policy.noise_scheduler,
         predict_noise,
         noise,
-        steps,
         generator=generator,
         guide=guide,
     )

@@ -27,6 +27,7 @@ from .configuration_hemidiff import HemiDiffConfig
 from .coordination import ArmChain, ChunkGuide, CoordinationGuidance
 from .ema import ema_decay, ema_update
 from .experts import ModalityExpert
+from .experts.ensemble import ExpertEnsemble
 from .processor_hemidiff import guard_stats
 from .router import Router
 from .sampling import Guide, make_noise_scheduler, reverse_diffusion
@@ -47,6 +48,8 @@ class HemiDiffModel(nn.Module):
             fixed_weights=config.router_fixed_weights,
         )
         self.register_buffer("arm_masks", arm_masks(config.left_arm_dims, config.right_arm_dims, config.action_dim))
+        # Batched evaluation of all U-Nets (a plain attribute: no parameters of its own, not in the state dict).
+        self.ensemble = ExpertEnsemble(self.experts)
 
     def encode(self, batch: dict[str, Tensor]) -> tuple[list[Tensor], Tensor]:
         """Conditioning vectors of every expert and their availability (B, N) bool."""
@@ -58,11 +61,12 @@ class HemiDiffModel(nn.Module):
         return conds, available
 
     def expert_noise(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor]) -> Tensor:
-        """Every expert's noise prediction, stacked (N, B, T, A)."""
-        return torch.stack([expert(noisy, timesteps, cond) for expert, cond in zip(self.experts, conds, strict=True)])
+        """Every expert's noise prediction, stacked (N, B, T, A), one expert after another (the training path:
+        batching measured no faster there, see docs/performance.md)."""
+        return self.ensemble.loop(noisy, timesteps, conds)
 
     def composed_noise(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor], weights: tuple[Tensor, Tensor]):
-        """eps = sum_i (w_L[i] M_L + w_R[i] M_R) eps_i."""
+        """eps = sum_i (w_L[i] M_L + w_R[i] M_R) eps_i (looped experts; the sampler uses the batched ensemble)."""
         return compose_noise(self.expert_noise(noisy, timesteps, conds), *weights, self.arm_masks)
 
 
@@ -175,18 +179,17 @@ class HemiDiffPolicy(PreTrainedPolicy):
         elif generator is None:
             generator = torch.Generator(device=device).manual_seed(0)
 
+        self.noise_scheduler.set_timesteps(
+            self.config.num_inference_steps or self.config.num_train_timesteps, device=device
+        )
+        # All experts' U-Nets in one batched computation per step; time embeddings and FiLM terms once per chunk.
+        denoiser = model.ensemble.prepare_chunk(conds, self.noise_scheduler.timesteps)
+
         def predict_noise(sample: Tensor, t: Tensor) -> Tensor:
-            return model.composed_noise(sample, t.expand(batch_size).to(device), conds, weights)
+            return compose_noise(denoiser.at(sample, t), *weights, model.arm_masks)
 
         guide = self.guide_factory(self, batch)
-        actions = reverse_diffusion(
-            self.noise_scheduler,
-            predict_noise,
-            noise,
-            self.config.num_inference_steps or self.config.num_train_timesteps,
-            generator=generator,
-            guide=guide,
-        )
+        actions = reverse_diffusion(self.noise_scheduler, predict_noise, noise, generator=generator, guide=guide)
         self.last_info = {
             "router_weights_left": weights[0].detach().cpu(),
             "router_weights_right": weights[1].detach().cpu(),

@@ -37,12 +37,11 @@ def reverse_diffusion(
     scheduler: DDPMScheduler | DDIMScheduler,
     predict_noise: NoisePredictor,
     noise: Tensor,
-    num_inference_steps: int,
     generator: torch.Generator | None = None,
     guide: Guide | None = None,
 ) -> Tensor:
-    """Denoise `noise` (B, T, A) in `num_inference_steps` steps; returns the clean normalised actions."""
-    scheduler.set_timesteps(num_inference_steps, device=noise.device)
+    """Denoise `noise` (B, T, A) over the scheduler's timesteps (call `scheduler.set_timesteps` first); returns the
+    clean normalised actions."""
     sample = noise
     for t in scheduler.timesteps:
         eps = predict_noise(sample, t)

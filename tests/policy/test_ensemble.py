@@ -102,7 +102,6 @@ def test_whole_reverse_loop_gives_the_same_actions(policy, scheduler_type, steps
                 scheduler,
                 fn,
                 noisy,
-                steps or config.num_train_timesteps,
                 generator=torch.Generator().manual_seed(7),
             )
             for fn in (looped, batched)

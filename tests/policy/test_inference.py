@@ -26,8 +26,8 @@ def test_predict_is_deterministic_given_noise_and_shaped(policy):
     assert not torch.equal(first, other)
 
 
-def test_encoders_run_once_per_chunk_unets_once_per_step(policy):
-    counts = {"encoder": 0, "unet": 0, "router": 0}
+def test_encoders_run_once_per_chunk_unets_once_per_step(policy, monkeypatch):
+    counts = {"encoder": 0, "router": 0, "film": 0, "batched_unets": 0}
 
     def counter(name):
         def hook(*_):
@@ -36,15 +36,26 @@ def test_encoders_run_once_per_chunk_unets_once_per_step(policy):
 
     model = policy.ema_model
     handles = [e.encoder.register_forward_hook(counter("encoder")) for e in model.experts]
-    handles += [e.unet.register_forward_hook(counter("unet")) for e in model.experts]
     handles.append(model.router.register_forward_hook(counter("router")))
+    ensemble = model.ensemble
+    assert ensemble.batched
+    for name, key in (("film", "film"), ("convolve", "batched_unets")):
+        original = getattr(ensemble, name)
+
+        def wrapped(*args, _original=original, _key=key, **kwargs):
+            counts[_key] += 1
+            return _original(*args, **kwargs)
+
+        monkeypatch.setattr(ensemble, name, wrapped)
     try:
         policy.predict_action_chunk(random_batch(policy.config, with_action=False))
     finally:
         for h in handles:
             h.remove()
-    n, steps = len(model.experts), policy.config.num_train_timesteps
-    assert counts == {"encoder": n, "unet": n * steps, "router": 1}
+    # Encoders, router and the FiLM conditioning of the whole schedule once per chunk; all experts' U-Nets as one
+    # batched computation per denoising step.
+    assert counts == {"encoder": len(model.experts), "router": 1, "film": 1,
+                      "batched_unets": policy.config.num_train_timesteps}
 
 
 def test_select_action_replans_every_n_action_steps(policy):

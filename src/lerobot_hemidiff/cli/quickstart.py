@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> None:
 
     run("1/3 scripted demonstrations", [
         BIN / "hemidiff-demos", "--task", args.task, "--episodes", args.episodes, "--root", data,
-        "--difficulty", args.difficulty, "--seed", args.seed, "--modalities", *(modalities or ["none"]),
+        "--difficulty", args.difficulty, "--seed", args.seed, "--modalities", *modalities,
     ])
 
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
@@ -93,8 +94,6 @@ def main(argv: list[str] | None = None) -> None:
         if args.num_inference_steps:
             cmd.append(f"--policy.num_inference_steps={args.num_inference_steps}")
         if eval_dir.exists():
-            import shutil
-
             shutil.rmtree(eval_dir)
         run("3/3 evaluation (lerobot-eval)", cmd)
 
