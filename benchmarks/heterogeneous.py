@@ -43,12 +43,23 @@ EVAL_SEED = 100_000
 
 
 def run(cmd: list, log: Path) -> None:
-    """Run a CLI, its output in `log`; raise with the log's tail on failure."""
+    """Run a CLI, its output in `log`; raise with the log's tail on failure. Its wall time goes to seconds.json."""
     log.parent.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
     with open(log, "w") as f:
         code = subprocess.run([str(c) for c in cmd], stdout=f, stderr=subprocess.STDOUT).returncode
     if code:
         raise RuntimeError(f"{cmd[0]} failed ({code}); see {log}:\n" + log.read_text()[-2000:])
+    record_seconds(log.parent.parent, log.stem, time.perf_counter() - start)
+
+
+def record_seconds(work: Path, step: str, seconds: float) -> dict:
+    """Add one step's wall time to work/seconds.json (kept across resumed runs); returns all recorded times."""
+    path = work / "seconds.json"
+    times = json.loads(path.read_text()) if path.exists() else {}
+    times[step] = round(seconds, 1)
+    path.write_text(json.dumps(times, indent=2))
+    return times
 
 
 def demos(work: Path, name: str, episodes: int, modalities: list[str], seed: int, p: dict) -> Path:
@@ -120,16 +131,8 @@ def main(argv: list[str] | None = None) -> None:
     label = "small" if args.small else "full"
     p, work = PROTOCOLS[label], args.workdir
     n, n_paired = p["n"], max(2, p["n"] // 7)
-    timings: dict[str, float] = {}
-
-    def timed(key, fn, *a):
-        start = time.perf_counter()
-        value = fn(*a)
-        timings[key] = round(time.perf_counter() - start, 1)
-        return value
-
-    rgb_data = timed("demos_rgb", demos, work, "rgb", n, ["rgb"], 0, p)
-    paired_data = timed("demos_paired", demos, work, "paired", n_paired, ["rgb", "tactile"], 10_000, p)
+    rgb_data = demos(work, "rgb", n, ["rgb"], 0, p)
+    paired_data = demos(work, "paired", n_paired, ["rgb", "tactile"], 10_000, p)
     shared = work / "data" / "stats_shared"
     if not shared.exists():
         run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--share-stats", rgb_data, paired_data],
@@ -139,19 +142,19 @@ def main(argv: list[str] | None = None) -> None:
     def data(root: Path, name: str) -> list[str]:
         return [f"--dataset.repo_id=local/{name}", f"--dataset.root={root}", *p["policy"]]
 
-    rgb = timed("train_rgb", train, work, "rgb",
+    rgb = train(work, "rgb",
                 ["--policy.type=hemidiff", "--policy.train_experts=[rgb]", *data(rgb_data, "rgb")], p)
-    tactile = timed("train_tactile", train, work, "tactile",
+    tactile = train(work, "tactile",
                     ["--policy.type=hemidiff", "--policy.train_experts=[tactile]", *data(paired_data, "paired")], p)
-    concat = timed("train_concat", train, work, "concat",
+    concat = train(work, "concat",
                    ["--policy.type=hemidiff", "--policy.feature_concat=true", *data(paired_data, "paired")], p)
     composed = work / "composed"
     if not (composed / "model.safetensors").exists():
         run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--expert", f"rgb={rgb}", "--expert",
              f"tactile={tactile}", "--reference-dataset", paired_data, "--out", composed], work / "logs" / "compose.log")
-    router = timed("train_router", train, work, "router",
+    router = train(work, "router",
                    [f"--policy.path={composed}", "--policy.train_router_only=true",
-                    f"--dataset.repo_id=local/paired", f"--dataset.root={paired_data}"], p)
+                    "--dataset.repo_id=local/paired", f"--dataset.root={paired_data}"], p)
 
     results_path = RESULTS / f"heterogeneous{'_small' if args.small else ''}.json"
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
@@ -162,10 +165,13 @@ def main(argv: list[str] | None = None) -> None:
     for name, checkpoint in (("rgb_expert_only", rgb), ("hemidiff_composed_router", router),
                              ("feature_concat_paired", concat)):
         if name not in results["evaluation"]:
-            results["evaluation"][name] = timed(f"eval_{name}", evaluate, checkpoint, p["eval_episodes"], p)
+            start = time.perf_counter()
+            results["evaluation"][name] = evaluate(checkpoint, p["eval_episodes"], p)
+            record_seconds(work, f"eval_{name}", time.perf_counter() - start)
             results_path.parent.mkdir(parents=True, exist_ok=True)
             results_path.write_text(json.dumps(results, indent=2))
-    results["seconds"] = {**results.get("seconds", {}), **timings}
+    seconds = work / "seconds.json"
+    results["seconds"] = json.loads(seconds.read_text()) if seconds.exists() else {}
     results_path.write_text(json.dumps(results, indent=2))
     results_path.with_suffix(".md").write_text(markdown(results))
     print(markdown(results))
@@ -182,7 +188,7 @@ def markdown(results: dict) -> str:
             f"RGB expert: {results['rgb_demos']} RGB demos; tactile expert, router and Feature Concat: "
             f"{results['tactile_paired_demos']} paired (RGB + tactile) demos; {results['settings']['eval_episodes']} "
             f"evaluation episodes each (seeds from {EVAL_SEED}). Machine: {results['machine']}. "
-            f"Seconds per step: {results.get('seconds', {})}.\n\n" + "\n".join(rows) + "\n")
+            f"Wall seconds per step (steps run by this script): {results.get('seconds', {})}.\n\n" + "\n".join(rows) + "\n")
 
 
 if __name__ == "__main__":
