@@ -88,7 +88,7 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
                 result = cells.evaluate(
                     work, protocol, "diffusion", task, checkpoint, setting["difficulty"], c["eval_episodes"]
                 )
-                runs[key] = {**result, "setting": setting, "train_seconds": round(seconds, 1)}
+                runs[key] = {**result, "setting": setting, "train_seconds": seconds}
                 save(f"{task} {key}")
             if low <= runs[key]["success_rate"] <= high:
                 cal["chosen"][task] = {"key": key, **setting, "in_target": True}
@@ -161,7 +161,7 @@ def main(argv: list[str] | None = None) -> None:
         result = cells.evaluate(
             work, protocol, method, task, checkpoint, setting["difficulty"], protocol["eval"]["episodes"]
         )
-        return {**result, "train_seconds": round(seconds, 1), "checkpoint": str(checkpoint.relative_to(work))}
+        return {**result, "train_seconds": seconds, "checkpoint": str(checkpoint.relative_to(work))}
 
     for method in methods:
         for task in tasks:

@@ -63,7 +63,7 @@ def test_report_flags_missed_targets():
     assert all(r["holds"] for r in targets(good)) and "falls short" not in markdown(good)
 
 
-def _run(work: Path, results: Path) -> str:
+def _run(work: Path, results: Path, *extra: str) -> str:
     cmd = [
         sys.executable,
         str(ROOT / "benchmarks" / "reproduce.py"),
@@ -72,6 +72,7 @@ def _run(work: Path, results: Path) -> str:
         str(work),
         "--results",
         str(results),
+        *extra,
     ]
     done = subprocess.run(cmd, cwd=ROOT, check=False, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
@@ -124,3 +125,16 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert log.count("done, skipped") == 4  # the other four cells
     assert [p.stat().st_mtime for p in trained] == stamps
     assert json.loads((out / "results.json").read_text())["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
+
+    # Calibration reuses the diffusion checkpoint of the same setting (one evaluation); the chosen setting then
+    # feeds the main run, whose cells (same setting) stay done.
+    _run(work, out, "--calibrate")
+    cal = json.loads((out / "calibration.json").read_text())
+    run = cal["runs"][task]["easy_2demos_2steps"]
+    assert run["n"] == 1 and run["setting"] == {"difficulty": "easy", "demos": 2, "steps": 2}
+    assert cal["chosen"][task]["key"] == "easy_2demos_2steps"
+    assert cal["chosen"][task]["in_target"] is (0.2 <= run["success_rate"] <= 0.7)
+    assert "| LiftTray-v0 | easy | 2 | 2 |" in (out / "calibration.md").read_text()
+    assert [p.stat().st_mtime for p in trained] == stamps
+    assert _run(work, out).count("done, skipped") == 5
+    assert json.loads((out / "results.json").read_text())["settings"][task]["source"] == "calibration"

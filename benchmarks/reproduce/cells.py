@@ -91,15 +91,16 @@ def policy_flags(protocol: dict, method: Method, steps: int) -> list[str]:
     return flags
 
 
-def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict) -> tuple[Path, float]:
-    """Train one (method, task) cell, resuming a crashed run; its final checkpoint and the seconds spent now."""
+def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict) -> tuple[Path, float | None]:
+    """Train one (method, task) cell, resuming a crashed run; its final checkpoint and the seconds spent now (None:
+    trained earlier, e.g. by the calibration)."""
     method, t = METHODS[method_name], protocol["train"]
     steps, difficulty, n = setting["steps"], setting["difficulty"], setting["demos"]
     data = demos(work, protocol, task, difficulty, n)
     out = work / "train" / f"{method_name}__{task}__{difficulty}_{n}demos_{steps}steps"
     final = out / "checkpoints" / f"{steps:06d}" / "pretrained_model"
     if (final / "model.safetensors").exists():
-        return final, 0.0
+        return final, None
     last = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
     if last.exists():
         cmd = [BIN / "lerobot-train", f"--config_path={last}", "--resume=true"]
@@ -122,8 +123,7 @@ def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict
             "--wandb.enable=false",
             f"--output_dir={out}",
         ]
-    seconds = run(cmd, work / "logs" / f"train_{out.name}.log")
-    return final, seconds
+    return final, round(run(cmd, work / "logs" / f"train_{out.name}.log"), 1)
 
 
 def evaluate(

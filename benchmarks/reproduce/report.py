@@ -186,6 +186,6 @@ def calibration_markdown(calibration: dict) -> str:
             mark = ("yes" if chosen.get("in_target") else "yes (out of target)") if chosen.get("key") == key else ""
             out.append(
                 f"| {task} | {s['difficulty']} | {s['demos']} | {s['steps']} | {_cell(r)} | "
-                f"{r['train_seconds']} | {mark} |"
+                f"{'earlier' if r['train_seconds'] is None else r['train_seconds']} | {mark} |"
             )
     return "\n".join(out) + "\n"
