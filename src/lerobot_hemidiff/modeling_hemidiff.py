@@ -109,7 +109,10 @@ class HemiDiffPolicy(PreTrainedPolicy):
         if self.ema_model is None:
             return
         decay = ema_decay(int(self.ema_updates), self.config.ema_power, self.config.ema_max_decay)
-        ema_update(self.ema_model, self.model, decay)
+        if self.config.train_router_only:  # frozen experts keep their (averaged) sampling weights
+            ema_update(self.ema_model.router, self.model.router, decay)
+        else:
+            ema_update(self.ema_model, self.model, decay)
         self.ema_updates += 1
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
@@ -336,14 +339,18 @@ def describe_experts(config: HemiDiffConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
+DATA_DERIVED_BUFFERS = ("coordination.reference.", "coordination.energy.action_")
+"""Buffers computed from a training dataset: a checkpoint's values (and sizes) replace those of a new dataset."""
+
+
 def check_state_dict(expected: dict[str, Tensor], loaded: dict[str, Tensor], source: str) -> None:
     """Raise ValueError naming missing, unexpected and mis-shaped tensors of a checkpoint."""
     missing = sorted(set(expected) - set(loaded))
     unexpected = sorted(set(loaded) - set(expected))
-    mis_shaped = sorted(  # an empty placeholder buffer (e.g. the demonstration reference) takes the saved size
+    mis_shaped = sorted(
         f"{k} (checkpoint {tuple(loaded[k].shape)}, model {tuple(expected[k].shape)})"
         for k in set(expected) & set(loaded)
-        if loaded[k].shape != expected[k].shape and expected[k].numel() > 0
+        if loaded[k].shape != expected[k].shape and not k.startswith(DATA_DERIVED_BUFFERS)
     )
     problems = []
     for label, names in (("missing", missing), ("unexpected", unexpected), ("mis-shaped", mis_shaped)):

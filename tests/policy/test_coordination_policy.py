@@ -88,3 +88,15 @@ def test_loading_on_another_robot_description_raises(meta, tmp_path):
     config.robot_description = str(other)
     with pytest.raises(RobotDescriptionMismatchError, match="robot description"):
         HemiDiffPolicy.from_pretrained(tmp_path / "ckpt", config=config)
+
+
+def test_checkpoint_reference_wins_over_a_new_training_dataset(meta, tmp_path):
+    """Fine-tuning (lerobot-train --policy.path) passes another dataset: the checkpoint's reference is kept."""
+    policy = HemiDiffPolicy(config_for(meta), dataset_stats=meta.stats, dataset_meta=meta)
+    policy.save_pretrained(tmp_path / "ckpt")
+    other = LeRobotDatasetMetadata(
+        "local/other", root=write_tiny_dataset(tmp_path / "other", frames=30, seed=3, home=HOME)
+    )
+    loaded = HemiDiffPolicy.from_pretrained(tmp_path / "ckpt", dataset_stats=other.stats, dataset_meta=other)
+    assert len(loaded.coordination.reference) == 20
+    assert torch.equal(loaded.coordination.reference.translation, policy.coordination.reference.translation)

@@ -115,6 +115,10 @@ def test_router_only_training_leaves_every_expert_parameter_bitwise_unchanged():
     torch.manual_seed(0)
     policy = HemiDiffPolicy(tiny_config(train_router_only=True)).train()
     before = {k: v.clone() for k, v in policy.model.experts.state_dict().items()}
+    with torch.no_grad():  # EMA experts differ from the raw ones (as in any checkpoint after training)
+        for p in policy.ema_model.experts.parameters():
+            p.add_(0.01)
+    ema_before = {k: v.clone() for k, v in policy.ema_model.experts.state_dict().items()}
     optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=1e-2, weight_decay=0.1)
     assert {id(p) for p in policy.get_optim_params()} == {id(p) for p in policy.model.router.parameters()}
     for seed in range(2):
@@ -126,6 +130,8 @@ def test_router_only_training_leaves_every_expert_parameter_bitwise_unchanged():
     assert set(info) >= {"loss_router"} and "loss_rgb" not in info
     after = policy.model.experts.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)
+    ema_after = policy.ema_model.experts.state_dict()
+    assert all(torch.equal(ema_before[k], ema_after[k]) for k in ema_before)
 
 
 def test_train_experts_builds_only_the_named_experts():
