@@ -73,10 +73,15 @@ def test_rerecord_discard_quit_and_append(tmp_path):
     assert [i["seed"] for i in DemoWriter(root, REPO, _state_env()).saved_info] == [1, 3]
 
 
+RECORDER_STEPS = 60
+"""Steps per recorded episode: long enough that a signal sent when episode 2 starts lands inside it, even when the
+test reads the recorder's output seconds late on a loaded machine."""
+
+
 def _start_recorder(root: Path, trajectory: Path) -> subprocess.Popen:
     cmd = [
         sys.executable, "-m", "lerobot_hemidiff.cli.record", f"--root={root}", "--num_episodes=3",
-        "--controls=auto", "--save_failed=true", f"--source={trajectory}", "--max_steps=10",
+        "--controls=auto", "--save_failed=true", f"--source={trajectory}", f"--max_steps={RECORDER_STEPS}",
         "--modalities=[rgb,tactile]", "--cameras=[top]", "--image_size=[48,64]",
     ]  # fmt: skip
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
@@ -102,8 +107,8 @@ def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path,
     assert any("Saved episode 1 " in line for line in lines), "".join(lines[-20:])
     assert code == (-signal.SIGKILL if sig == signal.SIGKILL else 130)
     ds = load(root)
-    assert (ds.num_episodes, len(ds)) == (2, 20)
-    assert tuple(ds[19]["observation.images.top"].shape) == (3, 48, 64)
+    assert (ds.num_episodes, len(ds)) == (2, 2 * RECORDER_STEPS)
+    assert tuple(ds[2 * RECORDER_STEPS - 1]["observation.images.top"].shape) == (3, 48, 64)
 
     if sig == signal.SIGINT:
         return
