@@ -8,7 +8,9 @@ One process; all variants built first, warmed up, then timed interleaved (A B C 
 `os.getloadavg()` before and after. Observations: one 96x128 RGB camera, 512-point cloud, 16x16x4 tactile pads,
 512-point semantic cloud (3 + 3 channels), 2 observation steps, horizon 16, batch 1 for inference.
 Variants: lerobot DP; HemiDiff with 1 (rgb), 3 (rgb, pointcloud, tactile), 4 (+ semantic) experts, each through the
-policy's own loop path (`HemiDiffPolicy.predict_action_chunk`) and through `ExpertEnsemble` on the same weights;
+looped experts (`HemiDiffModel.composed_noise`) and through `ExpertEnsemble` on the same weights (the sampling of
+`HemiDiffPolicy.predict_action_chunk`, which now uses the ensemble; the committed results predate that wiring and
+timed the policy's then-looped `predict_action_chunk`);
 3 experts with coordination guidance (a stand-in: `CoordinationGuidance.chunk_guide` on the packaged robot with a
 synthetic reference, passed to the reverse loop, every step guided, since the guide is not wired into the policy);
 DDPM-100 vs DDIM-10/16.
@@ -148,21 +150,27 @@ def set_schedule(policy, schedule: str) -> None:
 
 def batched_chunk(
     policy: HemiDiffPolicy,
-    ensemble: ExpertEnsemble,
+    ensemble: ExpertEnsemble | None,
     batch: dict,
     noise: torch.Tensor,
     guide=None,
 ) -> torch.Tensor:
-    """`HemiDiffPolicy.predict_action_chunk` with the experts evaluated by `ensemble.prepare_chunk` (the wiring)."""
+    """`HemiDiffPolicy.predict_action_chunk`'s sampling with the experts evaluated by `ensemble.prepare_chunk`, or
+    one after another (`HemiDiffModel.composed_noise`, the loop path) when `ensemble` is None."""
     model = policy.ema_model if policy.ema_model is not None else policy.model
     conds, available = model.encode(batch)
     weights = model.router(conds, available, policy._enabled_experts(noise.device))
     steps = policy.config.num_inference_steps or policy.config.num_train_timesteps
     policy.noise_scheduler.set_timesteps(steps, device=noise.device)
-    denoiser = ensemble.prepare_chunk(conds, policy.noise_scheduler.timesteps)
+    if ensemble is None:
 
-    def predict_noise(sample, t):
-        return compose_noise(denoiser.at(sample, t), *weights, model.arm_masks)
+        def predict_noise(sample, t):
+            return model.composed_noise(sample, t.expand(noise.shape[0]), conds, weights)
+    else:
+        denoiser = ensemble.prepare_chunk(conds, policy.noise_scheduler.timesteps)
+
+        def predict_noise(sample, t):
+            return compose_noise(denoiser.at(sample, t), *weights, model.arm_masks)
 
     generator = torch.Generator().manual_seed(0)
     actions = reverse_diffusion(
@@ -177,7 +185,8 @@ def batched_chunk(
 
 
 def guidance_factory(policy: HemiDiffPolicy) -> Callable:
-    """Stand-in for the coordination guide (not yet wired into the policy): the coordination module's API."""
+    """A coordination guide from the coordination module's API on the packaged robot and a synthetic reference (the
+    benchmark has no dataset, so the policy's own guide factory would skip guidance)."""
     from gym_bimanual.robot import HOME_QPOS
 
     from lerobot_hemidiff.coordination import (
@@ -240,7 +249,6 @@ def inference_variants(schedules: list[str], compile: bool) -> tuple[dict[str, C
     guided = hemidiff_policy(3).eval()
     guided.load_state_dict(policies[3].state_dict())
     make_guide = guidance_factory(guided)
-    guided.guide_factory = make_guide
     noise = torch.randn(1, 16, 14, generator=torch.Generator().manual_seed(0))
     variants: dict[str, Callable] = {}
     meta = {}
@@ -262,7 +270,7 @@ def inference_variants(schedules: list[str], compile: bool) -> tuple[dict[str, C
             variants[f"hemidiff-{n}-loop|{schedule}"] = scheduled(
                 policy,
                 schedule,
-                lambda p=policy, o=obs: p.predict_action_chunk(o, noise=noise),
+                lambda p=policy, o=obs: batched_chunk(p, None, o, noise),
             )
             variants[f"hemidiff-{n}-batched|{schedule}"] = scheduled(
                 policy,
@@ -277,7 +285,7 @@ def inference_variants(schedules: list[str], compile: bool) -> tuple[dict[str, C
                 lambda e=compiled: batched_chunk(policies[3], e, obs3, noise),
             )
         variants[f"hemidiff-3-loop+guide|{schedule}"] = scheduled(
-            guided, schedule, lambda: guided.predict_action_chunk(obs3, noise=noise)
+            guided, schedule, lambda: batched_chunk(guided, None, obs3, noise, guide=make_guide(guided, obs3))
         )
         variants[f"hemidiff-3-batched+guide|{schedule}"] = scheduled(
             guided,
@@ -289,7 +297,7 @@ def inference_variants(schedules: list[str], compile: bool) -> tuple[dict[str, C
         for n, policy in policies.items():
             set_schedule(policy, "DDIM-10")
             obs = observation([KEY_OF[m] for m in EXPERTS[n]], 1)
-            diff = policy.predict_action_chunk(obs, noise=noise) - batched_chunk(policy, ensembles[n], obs, noise)
+            diff = batched_chunk(policy, None, obs, noise) - batched_chunk(policy, ensembles[n], obs, noise)
             meta[f"hemidiff-{n} max |loop - batched| action (DDIM-10)"] = float(diff.abs().max())
     meta["hemidiff cond dims"] = {n: e.cond_dims for n, e in ensembles.items()}
     meta["unet parameters per expert"] = sum(p.numel() for p in policies[1].model.experts[0].unet.parameters())
