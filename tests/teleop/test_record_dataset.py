@@ -84,7 +84,12 @@ def _start_recorder(root: Path, trajectory: Path) -> subprocess.Popen:
         "--controls=auto", "--save_failed=true", f"--source={trajectory}", f"--max_steps={RECORDER_STEPS}",
         "--modalities=[rgb,tactile]", "--cameras=[top]", "--image_size=[48,64]",
     ]  # fmt: skip
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy())
+    # A test run started in the background (nohup, `&`) inherits SIGINT ignored, and Python then keeps ignoring it:
+    # restore the default so the child gets KeyboardInterrupt like a recorder started from a terminal.
+    return subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy(),
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
