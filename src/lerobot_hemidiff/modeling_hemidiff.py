@@ -327,8 +327,10 @@ def describe_experts(config: HemiDiffConfig) -> str:
     lines = [
         "## HemiDiff experts",
         "",
-        f"Router: `{config.router_mode}`; left arm dims {config.left_arm_dims}, right arm dims "
-        f"{config.right_arm_dims}; scheduler {config.noise_scheduler_type} ({config.num_train_timesteps} steps).",
+        (
+            f"Router: `{config.router_mode}`; left arm dims {config.left_arm_dims}, right arm dims "
+            f"{config.right_arm_dims}; scheduler {config.noise_scheduler_type} ({config.num_train_timesteps} steps)."
+        ),
         "",
         "| expert | modality | observation keys (+ observation.state) |",
         "|---|---|---|",

@@ -46,7 +46,7 @@ def run(stage: str, cmd: list[str]) -> None:
     """Run one stage, streaming its progress display; stop with its exit code on failure."""
     print(f"\n=== {stage}\n$ {' '.join(map(str, cmd))}", flush=True)
     start = time.monotonic()
-    result = subprocess.run([str(c) for c in cmd])
+    result = subprocess.run([str(c) for c in cmd], check=False)
     if result.returncode != 0:
         sys.exit(f"{stage} failed (exit code {result.returncode})")
     print(f"=== {stage} done in {time.monotonic() - start:.0f} s", flush=True)
