@@ -77,6 +77,29 @@ def test_cli_parsing_of_choice_type_lists_and_dicts():
     assert cfg.gym_kwargs["modalities"] == ("rgb", "tactile") and "observation.tactile" in cfg.features_map.values()
 
 
+def test_workspace_box_from_the_command_line_crops_the_environment_cloud():
+    @dataclass
+    class Wrapper:
+        env: EnvConfig
+
+    box = [[-0.45, -0.35, 0.008], [0.45, 0.35, 0.6]]
+    cfg = draccus.parse(
+        Wrapper,
+        args=["--env.type=bimanual", "--env.modalities=[pointcloud]", "--env.num_points=64",
+              "--env.image_size=[48,64]", f"--env.workspace_box={json.dumps(box)}"],
+    ).env
+    assert cfg.gym_kwargs["workspace_box"] == ((-0.45, -0.35, 0.008), (0.45, 0.35, 0.6))
+    assert "workspace_box" not in BimanualEnvConfig().gym_kwargs  # None: the environment's default box
+    import gymnasium as gym
+
+    env = gym.make(cfg.gym_id, **cfg.gym_kwargs)
+    try:
+        obs, _ = env.reset(seed=0)
+        assert obs["pointcloud"][:, 2].min() >= 0.008  # the table top (z = 0) is cropped away
+    finally:
+        env.close()
+
+
 def test_observations_reach_the_policy_under_exactly_the_declared_keys():
     cfg = BimanualEnvConfig(
         cameras=["top", "left_wrist"],

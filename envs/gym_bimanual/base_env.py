@@ -96,6 +96,7 @@ class BimanualEnv(gym.Env):
         image_size: tuple[int, int] = (96, 128),
         modalities: tuple[str, ...] = DEFAULT_MODALITIES,
         num_points: int = 512,
+        workspace_box: tuple[tuple[float, float, float], tuple[float, float, float]] = WORKSPACE_BOX,
         control_hz: float = 10.0,
         difficulty: str | dict = "easy",
         perturbations: dict | None = None,
@@ -126,7 +127,7 @@ class BimanualEnv(gym.Env):
                 image_size=self.image_size,
                 modalities=self.modalities,
                 num_points=num_points,
-                workspace_box=WORKSPACE_BOX,
+                workspace_box=workspace_box,
             )
             SensorSuite.attach(spec, self._sensor_config)
         self.model = spec.compile()

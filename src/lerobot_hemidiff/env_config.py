@@ -45,6 +45,9 @@ class BimanualEnvConfig(EnvConfig):
     """Observed modalities (the robot state is always observed)."""
     num_points: int = 512
     """Points per point cloud / semantic cloud."""
+    workspace_box: list[list[float]] | None = None
+    """World-frame point-cloud crop box ``[[x0, y0, z0], [x1, y1, z1]]`` (m), as the demonstrations were recorded
+    (``hemidiff-demos --workspace-box``); ``None``: the environment's default, which keeps the table top."""
     difficulty: dict[str, Any] | str = "easy"
     """``easy`` / ``medium`` / ``hard`` or a dict of the task's difficulty fields (JSON on the command line)."""
     perturbations: dict[str, Any] | None = None
@@ -96,6 +99,8 @@ class BimanualEnvConfig(EnvConfig):
             "perturbations": self.perturbations,
             "render_mode": self.render_mode,
         }
+        if self.workspace_box is not None:
+            kwargs["workspace_box"] = tuple(tuple(corner) for corner in self.workspace_box)
         if self.episode_length is not None:
             kwargs["max_episode_steps"] = self.episode_length
         return kwargs

@@ -45,6 +45,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--cameras", nargs="+", default=["top", "left_wrist", "right_wrist"])
     p.add_argument("--image-size", nargs=2, type=int, default=[96, 128], metavar=("H", "W"))
     p.add_argument("--num-points", type=int, default=512)
+    p.add_argument(
+        "--workspace-box",
+        nargs=6,
+        type=float,
+        default=None,
+        metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+        help="point-cloud crop box in metres (default: the environment's, which keeps the table top)",
+    )
     p.add_argument("--fps", type=float, default=10.0, help="control rate (Hz)")
     p.add_argument(
         "--difficulty",
@@ -86,6 +94,7 @@ def make_env(args: argparse.Namespace):
         image_size=tuple(args.image_size),
         num_points=args.num_points,
         control_hz=args.fps,
+        **({"workspace_box": (tuple(args.workspace_box[:3]), tuple(args.workspace_box[3:]))} if args.workspace_box else {}),
         difficulty=difficulty,
     )
 

@@ -21,18 +21,27 @@ import time
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
+TABLE_FREE_BOX = (-0.45, -0.35, 0.008, 0.45, 0.35, 0.6)
+"""Default crop box of the main job: the environment's workspace box without the table top."""
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="hemidiff-quickstart", description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="LiftTray-v0", help="gym_bimanual task id (without the namespace)")
     parser.add_argument("--difficulty", default="easy", help="task difficulty preset")
-    parser.add_argument("--episodes", type=int, default=50, help="successful scripted demonstrations to record")
-    parser.add_argument("--modalities", nargs="+", default=["tactile"], help="sensor modalities recorded and used "
-                        "by the experts besides the state (rgb, pointcloud, semantic, tactile)")
+    parser.add_argument("--episodes", type=int, default=100, help="successful scripted demonstrations to record")
+    parser.add_argument("--modalities", nargs="+", default=["pointcloud"], help="sensor modalities "
+                        "recorded and used by the experts besides the state (rgb, pointcloud, semantic, tactile)")
+    parser.add_argument("--num-points", type=int, default=128, help="points per point cloud")
+    parser.add_argument("--workspace-box", nargs=6, type=float, default=list(TABLE_FREE_BOX),
+                        metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"), help="point-cloud crop box (m); the default "
+                        "starts 8 mm above the table top, so the points land on the objects and arms (DP3's crop)")
     parser.add_argument("--steps", type=int, default=3000, help="training steps")
     parser.add_argument("--batch-size", type=int, default=64, help="training batch size")
     parser.add_argument("--down-dims", default="[64,128,256]", help="U-Net channels per stage")
+    parser.add_argument("--save-freq", type=int, default=None, help="checkpoint every N steps (default: at the end)")
+    parser.add_argument("--num-workers", type=int, default=2, help="data-loader processes (LeRobotDataset decodes "
+                        "array features row by row in Python: the data, not the networks, bound a CPU step)")
     parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes")
     parser.add_argument("--num-inference-steps", type=int, default=None, help="reverse steps (None = all 100)")
     parser.add_argument("--workdir", type=Path, default=Path("runs/quickstart"), help="where data, checkpoints and "
@@ -52,50 +61,65 @@ def run(stage: str, cmd: list[str]) -> None:
     print(f"=== {stage} done in {time.monotonic() - start:.0f} s", flush=True)
 
 
+def demo_command(args: argparse.Namespace, data: Path, modalities: list[str]) -> list:
+    """The `hemidiff-demos` call of stage 1."""
+    return [
+        BIN / "hemidiff-demos", "--task", args.task, "--episodes", args.episodes, "--root", data,
+        "--difficulty", args.difficulty, "--seed", args.seed, "--num-points", args.num_points,
+        "--workspace-box", *args.workspace_box, "--modalities", *modalities,
+    ]
+
+
+def train_command(args: argparse.Namespace, data: Path, train_dir: Path, modalities: list[str]) -> list:
+    """The `lerobot-train` call of stage 2 (a resume when an unfinished run is there)."""
+    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
+    if (checkpoint / "train_config.json").exists():
+        return [BIN / "lerobot-train", f"--config_path={checkpoint / 'train_config.json'}", "--resume=true"]
+    return [
+        BIN / "lerobot-train", "--policy.type=hemidiff", f"--dataset.repo_id=local/{args.task.lower()}",
+        f"--dataset.root={data}", "--policy.push_to_hub=false", "--policy.device=cpu",
+        f"--policy.down_dims={args.down_dims}", f"--policy.modalities=[{','.join(modalities or ['state'])}]",
+        f"--steps={args.steps}", f"--batch_size={args.batch_size}", f"--save_freq={args.save_freq or args.steps}",
+        "--log_freq=100", f"--num_workers={args.num_workers}", f"--seed={args.seed}", f"--output_dir={train_dir}",
+        "--wandb.enable=false",
+    ]
+
+
+def eval_command(args: argparse.Namespace, checkpoint: Path, eval_dir: Path, modalities: list[str]) -> list:
+    """The `lerobot-eval` call of stage 3, with the demonstrations' sensor settings."""
+    box = args.workspace_box
+    cmd = [
+        BIN / "lerobot-eval", f"--policy.path={checkpoint}", "--env.type=bimanual", f"--env.task={args.task}",
+        f"--env.difficulty={args.difficulty}", f"--env.modalities=[{','.join(modalities)}]",
+        f"--env.num_points={args.num_points}", f"--env.workspace_box=[[{box[0]},{box[1]},{box[2]}],"
+        f"[{box[3]},{box[4]},{box[5]}]]", f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1",
+        f"--output_dir={eval_dir}", "--policy.device=cpu", f"--seed={args.seed + 10_000}",
+    ]
+    if args.num_inference_steps:
+        cmd.append(f"--policy.num_inference_steps={args.num_inference_steps}")
+    return cmd
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     workdir = args.workdir.resolve()
     data, train_dir, eval_dir = workdir / "data", workdir / "train", workdir / "eval"
     modalities = [m for m in args.modalities if m != "state"]
 
-    run("1/3 scripted demonstrations", [
-        BIN / "hemidiff-demos", "--task", args.task, "--episodes", args.episodes, "--root", data,
-        "--difficulty", args.difficulty, "--seed", args.seed, "--modalities", *modalities,
-    ])
+    run("1/3 scripted demonstrations", demo_command(args, data, modalities))
 
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     done = train_dir / "checkpoints" / f"{args.steps:06d}" / "pretrained_model" / "model.safetensors"
     if done.exists():
         print(f"\n=== 2/3 training: already done ({checkpoint})")
     else:
-        resume = (train_dir / "checkpoints" / "last" / "pretrained_model" / "train_config.json").exists()
-        cmd = [BIN / "lerobot-train"]
-        if resume:
-            cmd += [f"--config_path={checkpoint / 'train_config.json'}", "--resume=true"]
-        else:
-            cmd += [
-                "--policy.type=hemidiff", f"--dataset.repo_id=local/{args.task.lower()}", f"--dataset.root={data}",
-                "--policy.push_to_hub=false", "--policy.device=cpu", f"--policy.down_dims={args.down_dims}",
-                f"--policy.modalities=[{','.join(modalities or ['state'])}]",
-                f"--steps={args.steps}", f"--batch_size={args.batch_size}", f"--save_freq={args.steps}",
-                "--log_freq=100", "--num_workers=1", f"--seed={args.seed}", f"--output_dir={train_dir}",
-                "--wandb.enable=false",
-            ]
-        run("2/3 training HemiDiff (lerobot-train)", cmd)
+        run("2/3 training HemiDiff (lerobot-train)", train_command(args, data, train_dir, modalities))
 
     info_file = eval_dir / "eval_info.json"
     if args.force_eval or not info_file.exists():
-        cmd = [
-            BIN / "lerobot-eval", f"--policy.path={checkpoint}", "--env.type=bimanual", f"--env.task={args.task}",
-            f"--env.difficulty={args.difficulty}", f"--env.modalities=[{','.join(modalities)}]",
-            f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1", f"--output_dir={eval_dir}",
-            "--policy.device=cpu", f"--seed={args.seed + 10_000}",
-        ]
-        if args.num_inference_steps:
-            cmd.append(f"--policy.num_inference_steps={args.num_inference_steps}")
         if eval_dir.exists():
             shutil.rmtree(eval_dir)
-        run("3/3 evaluation (lerobot-eval)", cmd)
+        run("3/3 evaluation (lerobot-eval)", eval_command(args, checkpoint, eval_dir, modalities))
 
     info = json.loads(info_file.read_text())
     overall = info.get("overall", info.get("aggregated", {}))
