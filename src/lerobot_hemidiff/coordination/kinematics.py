@@ -156,6 +156,17 @@ def _urdf_arm(full_chain: pk.Chain, arm: ArmChain) -> tuple[pk.SerialChain, torc
     return pk.SerialChain(full_chain, arm.tcp, arm.root), base
 
 
+def _same_kinematics(first: pk.SerialChain, second: pk.SerialChain, samples: int = 16) -> bool:
+    """Whether two chains (each from its own base) give the same TCP pose for the same joint values, as the
+    two arms of a mirrored bimanual robot do (checked on random joint vectors)."""
+    if first.n_joints != second.n_joints:
+        return False
+    q = torch.rand(samples, first.n_joints, generator=torch.Generator().manual_seed(0)) * 6.0 - 3.0
+    with torch.no_grad():
+        return torch.allclose(first.forward_kinematics(q).get_matrix(), second.forward_kinematics(q).get_matrix(),
+                              atol=1e-6)
+
+
 class BimanualKinematics(nn.Module):
     """World-frame TCP poses of both arms from (unnormalised) joint actions, differentiable and batched.
 
@@ -183,6 +194,7 @@ class BimanualKinematics(nn.Module):
                     f"{side} arm: joint_dims {list(arm.joint_dims)} has {len(arm.joint_dims)} entries but the chain "
                     f"{arm.root!r} -> {arm.tcp!r} has {len(joints)} joints {joints}"
                 )
+        self._shared_chain = _same_kinematics(self._left_chain, self._right_chain)
         self.register_buffer("left_base", left_base, persistent=False)
         self.register_buffer("right_base", right_base, persistent=False)
         self.description_fingerprint = description_fingerprint(description)
@@ -210,12 +222,15 @@ class BimanualKinematics(nn.Module):
                 f"joint actions have {joints.shape[-1]} dims; the arms' joint_dims need at least {self.action_dim_min}"
             )
         flat = joints.reshape(-1, joints.shape[-1]).to(torch.float32)
-        poses = []
-        for arm, chain, base in ((self.left, self._left_chain, self.left_base), (self.right, self._right_chain, self.right_base)):
-            chain = self._chain_on(chain, flat.device)
-            tcp = chain.forward_kinematics(flat[:, list(arm.joint_dims)]).get_matrix()
-            poses.append((base @ tcp).reshape(*joints.shape[:-1], 4, 4))
-        return poses[0], poses[1]
+        left_q, right_q = flat[:, list(self.left.joint_dims)], flat[:, list(self.right.joint_dims)]
+        if self._shared_chain:  # mirrored arms: one batched FK call for both (half the per-call overhead)
+            chain = self._chain_on(self._left_chain, flat.device)
+            left_tcp, right_tcp = chain.forward_kinematics(torch.cat([left_q, right_q])).get_matrix().split(len(flat))
+        else:
+            left_tcp = self._chain_on(self._left_chain, flat.device).forward_kinematics(left_q).get_matrix()
+            right_tcp = self._chain_on(self._right_chain, flat.device).forward_kinematics(right_q).get_matrix()
+        shape = (*joints.shape[:-1], 4, 4)
+        return (self.left_base @ left_tcp).reshape(shape), (self.right_base @ right_tcp).reshape(shape)
 
     def relative_pose(self, joints: torch.Tensor) -> torch.Tensor:
         """The right TCP in the left TCP's frame, ``T_L^-1 T_R`` ``(..., 4, 4)``, from joint actions ``(..., D)``."""
