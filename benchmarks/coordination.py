@@ -44,7 +44,7 @@ from lerobot_hemidiff.coordination import (
 
 RESULTS = Path(__file__).parent / "results" / "coordination"
 BIN = Path(sys.executable).parent
-MACHINE = f"{platform.machine()}, {os.cpu_count()} CPU cores (shared), no GPU, torch threads 1"
+MACHINE = f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU"
 
 
 def _kinematics() -> BimanualKinematics:
@@ -163,23 +163,32 @@ def _run(cmd: list) -> None:
     subprocess.run([str(c) for c in cmd], check=True)
 
 
-def _train(task: str, args, workdir: Path) -> tuple[Path, Path]:
-    data, train_dir = workdir / task / "data", workdir / task / "train"
-    _run([BIN / "hemidiff-demos", "--task", f"{task}-v0", "--episodes", args.episodes, "--root", data,
-          "--seed", args.seed, "--modalities", *args.modalities])
+def _main_job_args(task: str, args, workdir: Path):
+    """The main job's settings (`hemidiff-quickstart`'s defaults) for one task, with this run's overrides."""
+    from lerobot_hemidiff.cli import quickstart
+
+    argv = ["--task", f"{task}-v0", "--workdir", str(workdir / task), "--seed", str(args.seed)]
+    for flag in ("episodes", "steps"):
+        if getattr(args, flag) is not None:
+            argv += [f"--{flag}", str(getattr(args, flag))]
+    if args.modalities:
+        argv += ["--modalities", *args.modalities]
+    return quickstart, quickstart.parse_args(argv)
+
+
+def _train(task: str, args, workdir: Path) -> tuple[Path, Path, object]:
+    """Demos and one HemiDiff for ``task`` exactly as the main job makes them (stages 1-2 of the quickstart)."""
+    quickstart, job = _main_job_args(task, args, workdir)
+    data, train_dir = job.workdir / "data", job.workdir / "train"
+    modalities = [m for m in job.modalities if m != "state"]
+    _run(quickstart.demo_command(job, data, modalities))
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     if not (checkpoint / "model.safetensors").exists():
-        _run([
-            BIN / "lerobot-train", "--policy.type=hemidiff", f"--dataset.repo_id=local/{task.lower()}",
-            f"--dataset.root={data}", "--policy.push_to_hub=false", "--policy.device=cpu",
-            f"--policy.modalities=[{','.join(args.modalities)}]", f"--steps={args.steps}",
-            f"--batch_size={args.batch_size}", f"--save_freq={args.steps}", "--num_workers=1",
-            f"--seed={args.seed}", f"--output_dir={train_dir}", "--wandb.enable=false",
-        ])
-    return data, checkpoint
+        _run(quickstart.train_command(job, data, train_dir, modalities))
+    return data, checkpoint, job
 
 
-def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args) -> dict:
+def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) -> dict:
     """Success, executed relative-pose error vs the demonstrations and chunk time for one lambda."""
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.envs.factory import make_env, make_env_pre_post_processors
@@ -189,7 +198,11 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args) -> dict
 
     from lerobot_hemidiff.env_config import BimanualEnvConfig
 
-    env_cfg = BimanualEnvConfig(task=f"{task}-v0", modalities=list(args.modalities))
+    box = job.workspace_box
+    env_cfg = BimanualEnvConfig(
+        task=f"{task}-v0", difficulty=job.difficulty, modalities=[m for m in job.modalities if m != "state"],
+        num_points=job.num_points, workspace_box=[list(box[:3]), list(box[3:])],
+    )
     policy_cfg = PreTrainedConfig.from_pretrained(checkpoint)
     if not hasattr(policy_cfg, "coordination_lambda"):
         raise SystemExit(f"{type(policy_cfg).__name__} has no `coordination_lambda` field: the policy does not wire guidance yet")
@@ -241,15 +254,18 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args) -> dict
 
 def stage_policy(args, results: dict) -> None:
     policy_results = results.setdefault("policy", {"config": {}, "tasks": {}})
-    policy_results["config"] = {k: getattr(args, k) for k in ("episodes", "steps", "batch_size", "modalities",
-                                                               "eval_episodes", "eval_seed", "seed")}
     for task in args.tasks:
-        data, checkpoint = _train(task, args, args.workdir.resolve())
+        data, checkpoint, job = _train(task, args, args.workdir.resolve())
+        policy_results["config"][task] = {
+            **{k: getattr(job, k) for k in ("difficulty", "episodes", "modalities", "num_points", "workspace_box",
+                                             "steps", "batch_size", "down_dims", "seed")},
+            **{k: getattr(args, k) for k in ("eval_episodes", "eval_seed", "threads")},
+        }
         rows = policy_results["tasks"].setdefault(task, {})
         for lam in args.lambdas:
             if str(lam) in rows:
                 continue
-            rows[str(lam)] = _evaluate(task, checkpoint, data, lam, args)
+            rows[str(lam)] = _evaluate(task, checkpoint, data, lam, args, job)
             print(task, lam, json.dumps(rows[str(lam)]), flush=True)
             write(results)  # resumable: every finished (task, lambda) is kept
 
@@ -262,7 +278,8 @@ def write(results: dict) -> None:
         fk = results["fk"]
         lines += [
             f"## FK cost (`{fk['command']}`)", "",
-            f"Batch {fk['batch']} x horizon {fk['horizon']} (both arms), median of {fk['repeats']}:", "",
+            f"Batch {fk['batch']} x horizon {fk['horizon']} (both arms), median of {fk['repeats']}, "
+            f"{fk['torch_threads']} torch thread(s):", "",
             "| FK | FK + backward | one guide step (energy + gradient) |", "|---|---|---|",
             f"| {fk['fk_ms']:.2f} ms | {fk['fk_backward_ms']:.2f} ms | {fk['guide_step_ms']:.2f} ms |", "",
         ]
@@ -273,7 +290,7 @@ def write(results: dict) -> None:
             (
                 f"Synthetic demonstrations around the home pose; {syn['batch']} chunks of horizon {syn['horizon']}; "
                 "mean relative TCP pose error of the final samples against the reference; sampling-loop time per "
-                "chunk (batch 1) includes the guidance."
+                f"chunk (batch 1, {syn['torch_threads']} torch thread(s)) includes the guidance."
             ),
             "",
             "| scheduler | lambda | translation error (cm) | rotation error (rad) | energy | loop ms / chunk |",
@@ -309,24 +326,28 @@ def main() -> None:
     parser.add_argument("--batch", type=int, default=16, help="synthetic: chunks sampled per setting")
     parser.add_argument("--lambdas", type=float, nargs="+", default=[0.0, 0.5, 1.0, 2.0], help="coordination_lambda values")
     parser.add_argument("--tasks", nargs="+", default=["LiftTray", "Handover"], help="policy: gym_bimanual tasks")
-    parser.add_argument("--episodes", type=int, default=50, help="policy: scripted demonstrations per task")
-    parser.add_argument("--modalities", nargs="+", default=["tactile"], help="policy: sensor modalities of the experts")
-    parser.add_argument("--steps", type=int, default=3000, help="policy: training steps")
-    parser.add_argument("--batch-size", type=int, default=64, help="policy: training batch size")
+    parser.add_argument("--episodes", type=int, default=None, help="policy: scripted demos per task (default: the "
+                        "main job's); demos, sensors and training otherwise follow `hemidiff-quickstart`'s defaults")
+    parser.add_argument("--modalities", nargs="+", default=None, help="policy: expert modalities (default: main job's)")
+    parser.add_argument("--steps", type=int, default=None, help="policy: training steps (default: the main job's)")
     parser.add_argument("--eval-episodes", type=int, default=20, help="policy: evaluation episodes per lambda")
     parser.add_argument("--eval-seed", type=int, default=10_000, help="policy: first evaluation seed")
     parser.add_argument("--seed", type=int, default=0, help="policy: seed of demos and training")
-    parser.add_argument("--workdir", type=Path, default=Path("runs/coordination"), help="policy: data and checkpoints")
+    parser.add_argument("--workdir", type=Path, default=Path("runs/coordination"), help="policy: data and checkpoints "
+                        "(<workdir>/<task>/{data,train}, the main job's layout: a quickstart workdir can be reused)")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     path = RESULTS.with_suffix(".json")
     results = json.loads(path.read_text()) if path.exists() else {}
     results["meta"] = {"machine": MACHINE}
     command = " ".join(["python", "benchmarks/coordination.py", *sys.argv[1:]])
     if args.stage == "fk":
-        results["fk"] = {"command": command, **stage_fk(args.repeats)}
+        results["fk"] = {"command": command, "torch_threads": args.threads, **stage_fk(args.repeats)}
     elif args.stage == "synthetic":
-        results["synthetic"] = {"command": command, **stage_synthetic(args.lambdas, args.batch)}
+        results["synthetic"] = {
+            "command": command, "torch_threads": args.threads, **stage_synthetic(args.lambdas, args.batch)
+        }
     else:
         results.setdefault("policy", {"config": {}, "tasks": {}})["command"] = command
         stage_policy(args, results)

@@ -1,0 +1,104 @@
+"""Record one measured run of the main job (`hemidiff-quickstart`) into benchmarks/results/quickstart.json and .md.
+
+    .venv/bin/hemidiff-quickstart --workdir W [options] 2>&1 | tee W.log
+    .venv/bin/python benchmarks/quickstart_record.py --log W.log --workdir W --label "..." [--eval-dir W/eval_X]
+
+Reads the stage times from the quickstart's own output (``=== <stage> done in N s``), the demos' summary line, the
+training settings from the checkpoint's ``train_config.json`` and the per-episode results from lerobot-eval's
+``eval_info.json``. Runs are kept in order under the same label (a rerun replaces its entry); the Markdown lists
+every run, newest last.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import re
+from pathlib import Path
+
+RESULTS = Path(__file__).parent / "results" / "quickstart"
+REWARD_MEANING = (
+    "max staged reward per episode, (stage + progress) / 4 for LiftTray: >= 0.25 both handles grasped, >= 0.5 half "
+    "lifted, 0.75 full height and level (success also needs it held for hold_steps control steps)"
+)
+
+
+def stage_seconds(log: str) -> dict[str, int]:
+    names = {"1/3": "demos", "2/3": "train", "3/3": "eval"}
+    found = re.findall(r"=== (\d/3) .*? done in (\d+) s", log)
+    return {names[n]: int(s) for n, s in found}
+
+
+def record(args: argparse.Namespace) -> dict:
+    log = Path(args.log).read_text(errors="replace")
+    workdir = Path(args.workdir)
+    eval_dir = Path(args.eval_dir) if args.eval_dir else workdir / "eval"
+    metrics = json.loads((eval_dir / "eval_info.json").read_text())["per_task"][0]["metrics"]
+    train_config = json.loads(
+        (workdir / "train" / "checkpoints" / "last" / "pretrained_model" / "train_config.json").read_text()
+    )
+    policy = train_config["policy"]
+    demos = [json.loads(line) for line in log.splitlines() if line.startswith('{"task"')]
+    command = next((line[2:] for line in log.splitlines() if line.startswith("$ ") and "lerobot-eval" in line), "")
+    return {
+        "label": args.label,
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU",
+        "stage_seconds": stage_seconds(log),
+        "demos": demos[-1] if demos else None,
+        "train": {
+            "steps": train_config["steps"], "batch_size": train_config["batch_size"],
+            "num_workers": train_config["num_workers"], "modalities": policy.get("modalities"),
+            "down_dims": policy.get("down_dims"), "coordination_lambda": policy.get("coordination_lambda"),
+        },
+        "eval_command": command,
+        "eval_overrides": args.eval_overrides,
+        "episodes": len(metrics["successes"]),
+        "successes": metrics["successes"],
+        "success_rate": sum(metrics["successes"]) / len(metrics["successes"]),
+        "max_rewards": [round(r, 3) for r in metrics["max_rewards"]],
+        "note": args.note,
+    }
+
+
+def write(runs: list[dict]) -> None:
+    RESULTS.with_suffix(".json").write_text(json.dumps({"reward_meaning": REWARD_MEANING, "runs": runs}, indent=2) + "\n")
+    lines = [
+        "# Main job (`bash scripts/quickstart.sh`) — measured runs", "",
+        "Each run: `hemidiff-quickstart` (scripted demos -> `lerobot-train --policy.type=hemidiff` -> `lerobot-eval "
+        "--env.type=bimanual`), recorded by `benchmarks/quickstart_record.py`. " + REWARD_MEANING + ".", "",
+        "| run | demos / train / eval (s) | steps x batch | experts | eval | success | max staged reward per episode |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for run in runs:
+        t = run["stage_seconds"]
+        lines.append(
+            f"| {run['label']} | {t.get('demos', '-')} / {t.get('train', '-')} / {t.get('eval', '-')} | "
+            f"{run['train']['steps']} x {run['train']['batch_size']} | {run['train']['modalities']} | "
+            f"{run['eval_overrides'] or 'as trained'} | {sum(run['successes'])}/{run['episodes']} | "
+            f"{', '.join(f'{r:.2f}' for r in run['max_rewards'])} |"
+        )
+    lines += [""] + [f"- **{run['label']}**: {run['note']}" for run in runs if run.get("note")] + [""]
+    RESULTS.with_suffix(".md").write_text("\n".join(lines))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--log", required=True, help="the quickstart's captured output")
+    parser.add_argument("--workdir", required=True, help="the quickstart's --workdir")
+    parser.add_argument("--label", required=True, help="name of this run in the table")
+    parser.add_argument("--eval-dir", default=None, help="another lerobot-eval output of the same checkpoint")
+    parser.add_argument("--eval-overrides", default="", help="what that evaluation changed, e.g. lambda 0")
+    parser.add_argument("--note", default="", help="one line on the run (machine load, what was learnt)")
+    args = parser.parse_args()
+    path = RESULTS.with_suffix(".json")
+    runs = json.loads(path.read_text())["runs"] if path.exists() else []
+    entry = record(args)
+    runs = [r for r in runs if r["label"] != entry["label"]] + [entry]
+    write(runs)
+    print(RESULTS.with_suffix(".md").read_text())
+
+
+if __name__ == "__main__":
+    main()
