@@ -199,8 +199,9 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) ->
     from lerobot_hemidiff.env_config import BimanualEnvConfig
 
     box = job.workspace_box
+    difficulty = json.loads(job.difficulty) if job.difficulty.startswith("{") else job.difficulty
     env_cfg = BimanualEnvConfig(
-        task=f"{task}-v0", difficulty=job.difficulty, modalities=[m for m in job.modalities if m != "state"],
+        task=f"{task}-v0", difficulty=difficulty, modalities=[m for m in job.modalities if m != "state"],
         num_points=job.num_points, workspace_box=[list(box[:3]), list(box[3:])],
     )
     policy_cfg = PreTrainedConfig.from_pretrained(checkpoint)
@@ -278,8 +279,11 @@ def write(results: dict) -> None:
         fk = results["fk"]
         lines += [
             f"## FK cost (`{fk['command']}`)", "",
-            f"Batch {fk['batch']} x horizon {fk['horizon']} (both arms), median of {fk['repeats']}, "
-            f"{fk['torch_threads']} torch thread(s):", "",
+            (
+                f"Batch {fk['batch']} x horizon {fk['horizon']} (both arms), median of {fk['repeats']}, "
+                f"{fk['torch_threads']} torch thread(s):"
+            ),
+            "",
             "| FK | FK + backward | one guide step (energy + gradient) |", "|---|---|---|",
             f"| {fk['fk_ms']:.2f} ms | {fk['fk_backward_ms']:.2f} ms | {fk['guide_step_ms']:.2f} ms |", "",
         ]

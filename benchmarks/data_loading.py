@@ -91,8 +91,11 @@ def main() -> None:
     lines = [
         "# LeRobotDataset sample cost per recorded modality set", "",
         f"Command: `{result['command']}`; {result['machine']}; load average after {result['load_average']}.",
-        "One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default windows); "
-        "median over spread-out frames; point clouds cropped above the table top.", "",
+        (
+            "One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default "
+            "windows); median over spread-out frames; point clouds cropped above the table top."
+        ),
+        "",
         "| recorded | ms per sample | s per batch of 64 (one loader process) |", "|---|---|---|",
     ]
     lines += [f"| {r['config']} | {r['ms_per_sample']:.1f} | {r['s_per_batch_64']:.2f} |" for r in rows]

@@ -51,3 +51,11 @@ def test_an_unfinished_run_is_resumed(tmp_path):
     (checkpoint / "train_config.json").write_text("{}")
     _, train, _ = commands(tmp_path)
     assert train[1:] == [f"--config_path={checkpoint / 'train_config.json'}", "--resume=true"]
+
+
+def test_default_difficulty_is_the_main_jobs_for_lift_tray_and_easy_elsewhere(tmp_path):
+    demos, _, evaluation = commands(tmp_path)
+    assert json.loads(demos[demos.index("--difficulty") + 1]) == json.loads(quickstart.MAIN_JOB_DIFFICULTY)
+    assert json.loads(value(evaluation, "--env.difficulty")) == json.loads(quickstart.MAIN_JOB_DIFFICULTY)
+    demos, _, evaluation = commands(tmp_path, "--task", "Handover-v0")
+    assert demos[demos.index("--difficulty") + 1] == "easy" and value(evaluation, "--env.difficulty") == "easy"

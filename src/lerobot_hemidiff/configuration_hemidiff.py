@@ -186,8 +186,10 @@ class HemiDiffConfig(PreTrainedConfig):
     clip_sample: bool = True
     # Clipping range of the denoised sample.
     clip_sample_range: float = 1.0
-    # Mask padded actions (beyond an episode's end) out of every loss.
-    do_mask_loss_for_padding: bool = True
+    # Mask padded actions (beyond an episode's end) out of every loss. Off, as in LeRobot's and the original
+    # Diffusion Policy: the padding repeats the episode's last action, so the policy learns to hold its final pose
+    # (demos end at success; with the mask a policy lifted LiftTray's tray in 6/10 episodes but never held it).
+    do_mask_loss_for_padding: bool = False
 
     # --- EMA (Diffusion Policy's schedule) ---
     # Keep an exponential moving average of the weights, used for sampling and saved in the checkpoint.

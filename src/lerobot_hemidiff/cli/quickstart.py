@@ -21,6 +21,9 @@ import time
 from pathlib import Path
 
 BIN = Path(sys.executable).parent
+MAIN_JOB_DIFFICULTY = '{"xy_range": [0.01, 0.01], "yaw_range_deg": 2.0}'
+"""The default difficulty of LiftTray-v0 here: easy with the tray's pose randomised by +-1 cm and +-2 degrees instead of +-3-4 cm and +-5 degrees: what a
+2-core CPU learns in half an hour (benchmarks/results/quickstart.md)."""
 TABLE_FREE_BOX = (-0.45, -0.35, 0.008, 0.45, 0.35, 0.6)
 """Default crop box of the main job: the environment's workspace box without the table top."""
 
@@ -28,9 +31,11 @@ TABLE_FREE_BOX = (-0.45, -0.35, 0.008, 0.45, 0.35, 0.6)
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="hemidiff-quickstart", description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="LiftTray-v0", help="gym_bimanual task id (without the namespace)")
-    parser.add_argument("--difficulty", default="easy", help="task difficulty preset")
+    parser.add_argument("--difficulty", default=None, help="task difficulty: a preset (easy, medium, hard) or a JSON "
+                        "dict of the task's difficulty fields, the rest from easy (default: LiftTray's "
+                        "MAIN_JOB_DIFFICULTY, easy for the other tasks)")
     parser.add_argument("--episodes", type=int, default=100, help="successful scripted demonstrations to record")
-    parser.add_argument("--modalities", nargs="+", default=["pointcloud"], help="sensor modalities "
+    parser.add_argument("--modalities", nargs="+", default=["tactile"], help="sensor modalities "
                         "recorded and used by the experts besides the state (rgb, pointcloud, semantic, tactile)")
     parser.add_argument("--num-points", type=int, default=128, help="points per point cloud")
     parser.add_argument("--workspace-box", nargs=6, type=float, default=list(TABLE_FREE_BOX),
@@ -48,7 +53,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                         "evaluation results go")
     parser.add_argument("--seed", type=int, default=0, help="seed of demos and training")
     parser.add_argument("--force-eval", action="store_true", help="re-run the evaluation even if results exist")
-    return parser.parse_args(argv)
+    args = parser.parse_args(argv)
+    if args.difficulty is None:
+        args.difficulty = MAIN_JOB_DIFFICULTY if args.task.removeprefix("gym_bimanual/") == "LiftTray-v0" else "easy"
+    return args
 
 
 def run(stage: str, cmd: list[str]) -> None:
@@ -91,8 +99,9 @@ def eval_command(args: argparse.Namespace, checkpoint: Path, eval_dir: Path, mod
     cmd = [
         BIN / "lerobot-eval", f"--policy.path={checkpoint}", "--env.type=bimanual", f"--env.task={args.task}",
         f"--env.difficulty={args.difficulty}", f"--env.modalities=[{','.join(modalities)}]",
-        f"--env.num_points={args.num_points}", f"--env.workspace_box=[[{box[0]},{box[1]},{box[2]}],"
-        f"[{box[3]},{box[4]},{box[5]}]]", f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1",
+        f"--env.num_points={args.num_points}",
+        f"--env.workspace_box=[[{box[0]},{box[1]},{box[2]}],[{box[3]},{box[4]},{box[5]}]]",
+        f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1",
         f"--output_dir={eval_dir}", "--policy.device=cpu", f"--seed={args.seed + 10_000}",
     ]
     if args.num_inference_steps:
