@@ -481,7 +481,7 @@ def machine() -> str:
         ),
         platform.processor(),
     )
-    return f"{os.cpu_count()}-core CPU ({model}), shared with other jobs"
+    return f"{os.cpu_count()}-core CPU ({model}); see the load averages"
 
 
 def markdown(result: dict) -> str:
