@@ -59,3 +59,11 @@ def test_default_difficulty_is_the_main_jobs_for_lift_tray_and_easy_elsewhere(tm
     assert json.loads(value(evaluation, "--env.difficulty")) == json.loads(quickstart.MAIN_JOB_DIFFICULTY)
     demos, _, evaluation = commands(tmp_path, "--task", "Handover-v0")
     assert demos[demos.index("--difficulty") + 1] == "easy" and value(evaluation, "--env.difficulty") == "easy"
+
+
+def test_ddim_evaluation_switches_the_scheduler_not_only_the_step_count(tmp_path):
+    _, _, evaluation = commands(tmp_path)
+    assert not any(c.startswith("--policy.noise_scheduler_type") for c in evaluation)
+    _, _, evaluation = commands(tmp_path, "--ddim-steps", "10")
+    assert value(evaluation, "--policy.noise_scheduler_type") == "DDIM"
+    assert value(evaluation, "--policy.num_inference_steps") == "10"

@@ -48,7 +48,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--num-workers", type=int, default=2, help="data-loader processes (LeRobotDataset decodes "
                         "array features row by row in Python: the data, not the networks, bound a CPU step)")
     parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes")
-    parser.add_argument("--num-inference-steps", type=int, default=None, help="reverse steps (None = all 100)")
+    parser.add_argument("--ddim-steps", type=int, default=None, help="evaluate with DDIM and this many reverse steps "
+                        "(same trained model); default: DDPM with all 100 (DDIM-10 measured far worse, quickstart.md)")
     parser.add_argument("--workdir", type=Path, default=Path("runs/quickstart"), help="where data, checkpoints and "
                         "evaluation results go")
     parser.add_argument("--seed", type=int, default=0, help="seed of demos and training")
@@ -104,8 +105,8 @@ def eval_command(args: argparse.Namespace, checkpoint: Path, eval_dir: Path, mod
         f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1",
         f"--output_dir={eval_dir}", "--policy.device=cpu", f"--seed={args.seed + 10_000}",
     ]
-    if args.num_inference_steps:
-        cmd.append(f"--policy.num_inference_steps={args.num_inference_steps}")
+    if args.ddim_steps:
+        cmd += ["--policy.noise_scheduler_type=DDIM", f"--policy.num_inference_steps={args.ddim_steps}"]
     return cmd
 
 
