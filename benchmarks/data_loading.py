@@ -28,9 +28,10 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
+from lerobot_hemidiff.cli.quickstart import TABLE_FREE_BOX
+
 RESULTS = Path(__file__).parent / "results"
 BIN = Path(sys.executable).parent
-TABLE_FREE_BOX = ["-0.45", "-0.35", "0.008", "0.45", "0.35", "0.6"]
 CONFIGS = {
     "state only": ([], 512),
     "tactile": (["tactile"], 512),
@@ -46,7 +47,7 @@ OBSERVATION_KEYS = {"pointcloud": "observation.pointcloud", "tactile": "observat
 def record(root: Path, modalities: list[str], points: int, episodes: int) -> None:
     subprocess.run(
         [str(BIN / "hemidiff-demos"), "--task", "LiftTray-v0", "--episodes", str(episodes), "--root", str(root),
-         "--num-points", str(points), "--workspace-box", *TABLE_FREE_BOX, "--modalities", *modalities],
+         "--num-points", str(points), "--workspace-box", *map(str, TABLE_FREE_BOX), "--modalities", *modalities],
         check=True, capture_output=True,
     )
 

@@ -59,6 +59,17 @@ def test_forward_reports_per_expert_losses_and_router_weights(policy):
     assert sum(info[f"loss_{n}"] for n in [*policy.expert_names, "router"]) == pytest.approx(loss.item(), rel=1e-5)
 
 
+def losses_without_and_with_padding(policy):
+    """The policy's losses on one batch, then on the same batch (same noise) with its last actions marked padded."""
+    batch = random_batch(policy.config)
+    torch.manual_seed(1)
+    unpadded, _ = policy.compute_losses(batch)
+    batch["action_is_pad"][:, 4:] = True
+    torch.manual_seed(1)
+    padded, _ = policy.compute_losses(batch)
+    return unpadded, padded
+
+
 def test_padded_actions_are_masked_out_of_the_loss_when_asked(policy):
     prediction, target = torch.zeros(2, 4, 3), torch.ones(2, 4, 3)
     target[:, 2:] = 100.0  # padded steps
@@ -66,23 +77,13 @@ def test_padded_actions_are_masked_out_of_the_loss_when_asked(policy):
     assert _masked_mse(prediction, target, weight).item() == pytest.approx(1.0)
     torch.manual_seed(0)
     masking = HemiDiffPolicy(tiny_config(router_modality_dropout=0.0, do_mask_loss_for_padding=True)).train()
-    batch = random_batch(masking.config)
-    torch.manual_seed(1)
-    unpadded, _ = masking.compute_losses(batch)
-    batch["action_is_pad"][:, 4:] = True
-    torch.manual_seed(1)
-    padded, _ = masking.compute_losses(batch)
+    unpadded, padded = losses_without_and_with_padding(masking)
     assert all(not torch.allclose(unpadded[k], padded[k]) for k in unpadded)
 
 
 def test_by_default_padded_actions_are_trained_on_like_lerobots_diffusion(policy):
     assert policy.config.do_mask_loss_for_padding is False
-    batch = random_batch(policy.config)
-    torch.manual_seed(1)
-    unpadded, _ = policy.compute_losses(batch)
-    batch["action_is_pad"][:, 4:] = True
-    torch.manual_seed(1)
-    padded, _ = policy.compute_losses(batch)
+    unpadded, padded = losses_without_and_with_padding(policy)
     assert all(torch.equal(unpadded[k], padded[k]) for k in unpadded)
 
 
