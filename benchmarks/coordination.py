@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lerobot_hemidiff.cli import quickstart
 from lerobot_hemidiff.coordination import (
     DEFAULT_LEFT_ARM,
     DEFAULT_RIGHT_ARM,
@@ -163,24 +164,22 @@ def _run(cmd: list) -> None:
     subprocess.run([str(c) for c in cmd], check=True)
 
 
-def _main_job_args(task: str, args, workdir: Path):
+def _main_job_args(task: str, args, workdir: Path) -> argparse.Namespace:
     """The main job's settings (`hemidiff-quickstart`'s defaults) for one task, with this run's overrides."""
-    from lerobot_hemidiff.cli import quickstart
-
     argv = ["--task", f"{task}-v0", "--workdir", str(workdir / task), "--seed", str(args.seed)]
     for flag in ("episodes", "steps"):
         if getattr(args, flag) is not None:
             argv += [f"--{flag}", str(getattr(args, flag))]
     if args.modalities:
         argv += ["--modalities", *args.modalities]
-    return quickstart, quickstart.parse_args(argv)
+    return quickstart.parse_args(argv)
 
 
 def _train(task: str, args, workdir: Path) -> tuple[Path, Path, object]:
     """Demos and one HemiDiff for ``task`` exactly as the main job makes them (stages 1-2 of the quickstart)."""
-    quickstart, job = _main_job_args(task, args, workdir)
+    job = _main_job_args(task, args, workdir)
     data, train_dir = job.workdir / "data", job.workdir / "train"
-    modalities = [m for m in job.modalities if m != "state"]
+    modalities = quickstart.sensor_modalities(job)
     _run(quickstart.demo_command(job, data, modalities))
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     if not (checkpoint / "model.safetensors").exists():
@@ -201,7 +200,7 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) ->
     box = job.workspace_box
     difficulty = json.loads(job.difficulty) if job.difficulty.startswith("{") else job.difficulty
     env_cfg = BimanualEnvConfig(
-        task=f"{task}-v0", difficulty=difficulty, modalities=[m for m in job.modalities if m != "state"],
+        task=f"{task}-v0", difficulty=difficulty, modalities=quickstart.sensor_modalities(job),
         num_points=job.num_points, workspace_box=[list(box[:3]), list(box[3:])],
     )
     policy_cfg = PreTrainedConfig.from_pretrained(checkpoint)

@@ -8,7 +8,7 @@ from lerobot_hemidiff.cli import quickstart
 
 def commands(tmp_path, *argv):
     args = quickstart.parse_args(["--workdir", str(tmp_path), *argv])
-    modalities = [m for m in args.modalities if m != "state"]
+    modalities = quickstart.sensor_modalities(args)
     data, train, ev = tmp_path / "data", tmp_path / "train", tmp_path / "eval"
     checkpoint = train / "checkpoints" / "last" / "pretrained_model"
     return (

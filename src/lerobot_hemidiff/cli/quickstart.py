@@ -70,6 +70,11 @@ def run(stage: str, cmd: list[str]) -> None:
     print(f"=== {stage} done in {time.monotonic() - start:.0f} s", flush=True)
 
 
+def sensor_modalities(args: argparse.Namespace) -> list[str]:
+    """The recorded sensor modalities (``--modalities`` without ``state``, which is always there)."""
+    return [m for m in args.modalities if m != "state"]
+
+
 def demo_command(args: argparse.Namespace, data: Path, modalities: list[str]) -> list:
     """The `hemidiff-demos` call of stage 1."""
     return [
@@ -114,7 +119,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     workdir = args.workdir.resolve()
     data, train_dir, eval_dir = workdir / "data", workdir / "train", workdir / "eval"
-    modalities = [m for m in args.modalities if m != "state"]
+    modalities = sensor_modalities(args)
 
     run("1/3 scripted demonstrations", demo_command(args, data, modalities))
 
