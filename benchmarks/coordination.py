@@ -11,7 +11,8 @@ Writes ``benchmarks/results/coordination.json`` and ``.md``. The ``policy`` stag
 checkpoint exists), then evaluates the same checkpoint for every ``coordination_lambda`` through LeRobot's own
 evaluation rollout on ``--env.type=bimanual``, recording success, the mean executed relative TCP pose error
 against the demonstrations' time-indexed reference (from their ``observation.state``, window 5), and the time per
-action chunk (the extra cost of guidance is the difference to lambda = 0). A finished (task, lambda) entry is
+action chunk (the extra cost of guidance is the difference to lambda = 0). Each evaluation episode seeds torch
+with its environment seed, so every lambda starts from the same diffusion noise. A finished (task, lambda) entry is
 not recomputed.
 """
 
@@ -231,6 +232,7 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) ->
     env = next(iter(next(iter(envs.values())).values()))
     successes, translation, rotation = [], [], []
     for seed in range(args.eval_seed, args.eval_seed + args.eval_episodes):
+        torch.manual_seed(seed)  # the same diffusion noise per episode for every lambda (common random numbers)
         with torch.no_grad():
             out = rollout(env, policy, env_pre, env_post, preprocessor, postprocessor, seeds=[seed], return_observations=True)
         done = out["done"][0].numpy()

@@ -4,6 +4,12 @@ N/7 paired demos, versus Feature Concat trained on the N/7 paired demos. Success
 
     .venv/bin/python benchmarks/heterogeneous.py --small --workdir /tmp/hetero   # CPU-sized protocol
     .venv/bin/python benchmarks/heterogeneous.py --workdir runs/hetero           # full protocol (GPU)
+    .venv/bin/python benchmarks/heterogeneous.py --budget 10 --workdir /tmp/hb   # what the full protocol costs here
+
+``--budget K`` runs every step of the protocol on this machine's CPU with 7 RGB demos, K training steps per job and
+one evaluation episode per policy, and projects the protocol's wall time from the measured rates (demo seconds per
+episode, seconds per training step from lerobot-train's own `updt_s` + `data_s`, evaluation seconds per episode)
+into benchmarks/results/heterogeneous_budget.json and .md.
 
 Resumable: every step (demos, stats sharing, each training run, each evaluation) is skipped when its output exists;
 results go to benchmarks/results/heterogeneous[_small].json and .md. Every step is a real CLI run: hemidiff-demos,
@@ -16,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -28,15 +35,16 @@ RESULTS = Path(__file__).parent / "results"
 
 PROTOCOLS = {
     "full": dict(n=70, device="cuda", cameras=["top", "left_wrist", "right_wrist"], image_size=[96, 128], steps=20000, batch=64,
-                 eval_episodes=50, policy=["--policy.down_dims=[128,256,512]", "--policy.horizon=16",
+                 eval_episodes=50, workers=8, policy=["--policy.down_dims=[128,256,512]", "--policy.horizon=16",
                                            "--policy.n_action_steps=8", "--policy.num_train_timesteps=100",
                                            "--policy.num_inference_steps=100"]),
     "small": dict(n=14, device="cpu", cameras=["top", "right_wrist"], image_size=[48, 64], steps=300, batch=16,
-                  eval_episodes=5, policy=["--policy.down_dims=[32,64]", "--policy.horizon=8",
+                  eval_episodes=5, workers=0, policy=["--policy.down_dims=[32,64]", "--policy.horizon=8",
                                            "--policy.n_action_steps=4", "--policy.num_train_timesteps=20",
                                            "--policy.scheduler_warmup_steps=50"]),
 }
-"""N (RGB demos; the tactile/paired set has N // 7), device, cameras, image size, steps, batch, eval episodes, policy."""
+"""N (RGB demos; the tactile/paired set has N // 7), device, cameras, image size, steps, batch, eval episodes,
+loader workers, policy flags."""
 
 EVAL_SEED = 100_000
 """Evaluation episodes use seeds EVAL_SEED + k, disjoint from every demo seed."""
@@ -47,7 +55,7 @@ def run(cmd: list, log: Path) -> None:
     log.parent.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     with open(log, "w") as f:
-        code = subprocess.run([str(c) for c in cmd], stdout=f, stderr=subprocess.STDOUT).returncode
+        code = subprocess.run([str(c) for c in cmd], stdout=f, stderr=subprocess.STDOUT, check=False).returncode
     if code:
         raise RuntimeError(f"{cmd[0]} failed ({code}); see {log}:\n" + log.read_text()[-2000:])
     record_seconds(log.parent.parent, log.stem, time.perf_counter() - start)
@@ -82,20 +90,21 @@ def train(work: Path, name: str, args: list[str], p: dict) -> Path:
     if not checkpoint.exists():
         run([BIN / "lerobot-train", *args, "--policy.push_to_hub=false", f"--policy.device={p['device']}",
              f"--steps={p['steps']}",
-             f"--batch_size={p['batch']}", f"--save_freq={p['steps']}", "--log_freq=50", "--num_workers=0",
+             f"--batch_size={p['batch']}", f"--save_freq={p['steps']}", f"--log_freq={min(50, max(1, p['steps'] // 2))}",
+             f"--num_workers={p['workers']}",
              "--wandb.enable=false", f"--output_dir={out}"], work / "logs" / f"train_{name}.log")
     return checkpoint
 
 
 def evaluate(checkpoint: Path, episodes: int, p: dict) -> dict:
     """Roll out `episodes` episodes with RGB and tactile observed; success rate and per-stage reach rates."""
+    import gym_bimanual  # noqa: F401  (registers the tasks)
     import gymnasium as gym
     import numpy as np
     import torch
     from lerobot.envs.utils import preprocess_observation
     from lerobot.policies.factory import make_pre_post_processors
 
-    import gym_bimanual  # noqa: F401  (registers the tasks)
     from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
 
     policy = HemiDiffPolicy.from_pretrained(checkpoint).eval()
@@ -123,13 +132,9 @@ def evaluate(checkpoint: Path, episodes: int, p: dict) -> dict:
             "max_stage_per_episode": stages}
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--small", action="store_true", help="CPU-sized protocol (see PROTOCOLS['small'])")
-    parser.add_argument("--workdir", type=Path, required=True, help="datasets, runs and logs (reused on rerun)")
-    args = parser.parse_args(argv)
-    label = "small" if args.small else "full"
-    p, work = PROTOCOLS[label], args.workdir
+def prepare(work: Path, p: dict) -> tuple[dict[str, Path], int, int]:
+    """Demos, shared stats, the three independent trainings, composition and router training (each skipped when
+    done); returns the evaluated policies' checkpoints and the RGB / paired demo counts."""
     n, n_paired = p["n"], max(2, p["n"] // 7)
     rgb_data = demos(work, "rgb", n, ["rgb"], 0, p)
     paired_data = demos(work, "paired", n_paired, ["rgb", "tactile"], 10_000, p)
@@ -155,21 +160,97 @@ def main(argv: list[str] | None = None) -> None:
     router = train(work, "router",
                    [f"--policy.path={composed}", "--policy.train_router_only=true",
                     "--dataset.repo_id=local/paired", f"--dataset.root={paired_data}"], p)
+    policies = {"rgb_expert_only": rgb, "hemidiff_composed_router": router, "feature_concat_paired": concat}
+    return policies, n, n_paired
 
-    results_path = RESULTS / f"heterogeneous{'_small' if args.small else ''}.json"
-    results = json.loads(results_path.read_text()) if results_path.exists() else {}
-    results.update({"task": TASK, "protocol": label, "settings": {k: v for k, v in p.items()},
-                    "rgb_demos": n, "tactile_paired_demos": n_paired,
-                    "machine": f"{platform.node()} ({platform.machine()}, device {p['device']})"})
+
+def evaluate_all(work: Path, p: dict, policies: dict[str, Path], results: dict, results_path: Path) -> None:
+    """Evaluate every policy not yet in ``results["evaluation"]``, saving after each (resumable)."""
     results.setdefault("evaluation", {})
-    for name, checkpoint in (("rgb_expert_only", rgb), ("hemidiff_composed_router", router),
-                             ("feature_concat_paired", concat)):
+    for name, checkpoint in policies.items():
         if name not in results["evaluation"]:
             start = time.perf_counter()
             results["evaluation"][name] = evaluate(checkpoint, p["eval_episodes"], p)
             record_seconds(work, f"eval_{name}", time.perf_counter() - start)
             results_path.parent.mkdir(parents=True, exist_ok=True)
             results_path.write_text(json.dumps(results, indent=2))
+
+
+def seconds_per_step(log: Path) -> float:
+    """Wall seconds per training step in lerobot-train's last logged window (`updt_s` + `data_s`)."""
+    lines = [line for line in log.read_text().splitlines() if "updt_s:" in line]
+    if not lines:
+        raise RuntimeError(f"{log} has no lerobot-train step log (updt_s/data_s)")
+    fields = dict(item.split(":", 1) for item in lines[-1].split() if item.startswith(("updt_s:", "data_s:")))
+    return float(fields["updt_s"]) + float(fields["data_s"])
+
+
+def budget(label: str, steps: int, work: Path) -> dict:
+    """Run the protocol at a measuring size on this CPU and project its full wall time from the rates."""
+    full = PROTOCOLS[label]
+    p = {**full, "n": 7, "device": "cpu", "steps": steps, "eval_episodes": 1,
+         "workers": min(full["workers"], os.cpu_count() or 1)}
+    policies, n, n_paired = prepare(work, p)
+    results_path = RESULTS / "heterogeneous_budget.json"
+    results = {"evaluation": {}}
+    evaluate_all(work, p, policies, results, results_path)
+    seconds = json.loads((work / "seconds.json").read_text())
+    full_n, full_paired = full["n"], max(2, full["n"] // 7)
+    rows = {
+        "demos_rgb": {"measured_s_per_unit": seconds["demos_rgb"] / n, "unit": "episode", "units": full_n},
+        "demos_paired": {"measured_s_per_unit": seconds["demos_paired"] / n_paired, "unit": "episode",
+                         "units": full_paired},
+        **{f"train_{name}": {"measured_s_per_unit": seconds_per_step(work / "logs" / f"train_{name}.log"),
+                             "unit": "step", "units": full["steps"]} for name in ("rgb", "tactile", "concat", "router")},
+        **{f"eval_{name}": {"measured_s_per_unit": seconds[f"eval_{name}"], "unit": "episode (failed: full length)",
+                            "units": full["eval_episodes"]} for name in policies},
+    }
+    for row in rows.values():
+        row["projected_hours"] = row["measured_s_per_unit"] * row["units"] / 3600
+    result = {
+        "protocol": label, "settings": full, "measured_with": {"steps": steps, "rgb_demos": n, "paired_demos": n_paired,
+                                                                "workers": p["workers"]},
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, device cpu",
+        "command": f"python benchmarks/heterogeneous.py {'--small ' if label == 'small' else ''}--budget {steps} "
+                   "--workdir DIR",
+        "rows": rows, "total_projected_hours": sum(r["projected_hours"] for r in rows.values()),
+    }
+    results_path.write_text(json.dumps(result, indent=2) + "\n")
+    lines = [
+        f"# What the {label} heterogeneous-data protocol costs on this machine", "",
+        (f"Command: `{result['command']}`; {result['machine']}. Every step of the protocol ran at a measuring size "
+         f"({n} RGB + {n_paired} paired demos, {steps} training steps per job with {p['workers']} loader workers, one "
+         "evaluation episode per policy); the projection multiplies each measured rate by the protocol's count "
+         "(evaluation: an episode that fails runs its full length, so this is an upper bound)."), "",
+        "| step | measured s per unit | unit | units in the protocol | projected hours |", "|---|---|---|---|---|",
+    ]
+    lines += [f"| {name} | {r['measured_s_per_unit']:.2f} | {r['unit']} | {r['units']} | {r['projected_hours']:.2f} |"
+              for name, r in rows.items()]
+    lines += ["", f"Total: {result['total_projected_hours']:.1f} hours."]
+    results_path.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return result
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--small", action="store_true", help="CPU-sized protocol (see PROTOCOLS['small'])")
+    parser.add_argument("--workdir", type=Path, required=True, help="datasets, runs and logs (reused on rerun)")
+    parser.add_argument("--budget", type=int, metavar="K", help="measure what the protocol costs on this CPU with K "
+                        "training steps per job, and project its wall time (see the module doc)")
+    args = parser.parse_args(argv)
+    label = "small" if args.small else "full"
+    if args.budget:
+        budget(label, args.budget, args.workdir)
+        return
+    p, work = PROTOCOLS[label], args.workdir
+    policies, n, n_paired = prepare(work, p)
+    results_path = RESULTS / f"heterogeneous{'_small' if args.small else ''}.json"
+    results = json.loads(results_path.read_text()) if results_path.exists() else {}
+    results.update({"task": TASK, "protocol": label, "settings": dict(p), "rgb_demos": n,
+                    "tactile_paired_demos": n_paired,
+                    "machine": f"{platform.node()} ({platform.machine()}, device {p['device']})"})
+    evaluate_all(work, p, policies, results, results_path)
     seconds = work / "seconds.json"
     results["seconds"] = json.loads(seconds.read_text()) if seconds.exists() else {}
     results_path.write_text(json.dumps(results, indent=2))

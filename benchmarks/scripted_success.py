@@ -18,10 +18,9 @@ import sys
 import time
 from pathlib import Path
 
+import gym_bimanual
 import gymnasium as gym
 import numpy as np
-
-import gym_bimanual
 from gym_bimanual.scripted import make_expert, rollout
 
 RESULTS = Path(__file__).parent / "results"

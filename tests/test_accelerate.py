@@ -31,7 +31,7 @@ def test_two_process_cpu_accelerate_launch_trains_hemidiff_and_saves_a_checkpoin
         "--steps=2", "--batch_size=2", "--num_workers=0", "--save_freq=2", "--log_freq=1",
         f"--output_dir={out_dir}", "--wandb.enable=false",
     ]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600, check=False)
     log = result.stdout + result.stderr
     assert result.returncode == 0, log[-3000:]
     batch = re.search(r"effective batch size: (\d+)", log)

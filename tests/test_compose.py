@@ -106,7 +106,6 @@ def test_composed_checkpoint_loads_with_lerobot_and_weight_one_reproduces_an_exp
                           atol=1e-5)
 
     pre, post = make_pre_post_processors(composed.config, pretrained_path=str(out))
-    _, _, stats = dataset
     normaliser = next(s for s in pre.steps if type(s).__name__ == "NormalizerProcessorStep")
     unnormaliser = next(s for s in post.steps if type(s).__name__ == "UnnormalizerProcessorStep")
     source_pre, _ = make_pre_post_processors(rgb.config, pretrained_path=str(experts["rgb"][1]))
@@ -189,7 +188,7 @@ def test_router_only_training_through_lerobot_train_leaves_experts_bitwise_uncha
         "--policy.optimizer_lr=1e-2", "--policy.scheduler_warmup_steps=0", "--steps=3", "--batch_size=4",
         "--num_workers=0", "--save_freq=3", "--log_freq=1", f"--output_dir={out_dir}", "--wandb.enable=false",
     ]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
     log = result.stdout + result.stderr
     assert "loss_router" in log and "loss_rgb" not in log

@@ -112,7 +112,7 @@ class HemiDiffConfig(PreTrainedConfig):
 
     # --- Arms ---
     # Action dimensions of the left arm (joints and gripper): they define the mask M_L.
-    left_arm_dims: list[int] = field(default_factory=lambda: list(range(0, 7)))
+    left_arm_dims: list[int] = field(default_factory=lambda: list(range(7)))
     # Action dimensions of the right arm (joints and gripper): they define the mask M_R.
     right_arm_dims: list[int] = field(default_factory=lambda: list(range(7, 14)))
 
@@ -149,7 +149,7 @@ class HemiDiffConfig(PreTrainedConfig):
     # Right arm's base body/link and TCP site/body/link in the robot description.
     right_arm_chain: tuple[str, str] = ("right/arm_mount", "right/tcp")
     # Action dims of the left arm's joints in chain order (grippers stay outside FK).
-    left_arm_joint_dims: list[int] = field(default_factory=lambda: list(range(0, 6)))
+    left_arm_joint_dims: list[int] = field(default_factory=lambda: list(range(6)))
     # Action dims of the right arm's joints in chain order.
     right_arm_joint_dims: list[int] = field(default_factory=lambda: list(range(7, 13)))
 

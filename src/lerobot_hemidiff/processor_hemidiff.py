@@ -15,7 +15,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
+from lerobot.processor import (
+    PolicyAction,
+    PolicyProcessorPipeline,
+    make_default_pre_post_processors,
+)
 
 from .configuration_hemidiff import HemiDiffConfig
 

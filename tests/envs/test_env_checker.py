@@ -2,11 +2,10 @@
 
 import warnings
 
+import gym_bimanual
 import gymnasium as gym
 import pytest
 from gymnasium.utils.env_checker import check_env
-
-import gym_bimanual
 
 
 @pytest.mark.parametrize("task", list(gym_bimanual.TASKS))

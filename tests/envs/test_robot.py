@@ -3,7 +3,6 @@
 import mujoco
 import numpy as np
 import pytest
-
 from gym_bimanual import robot
 from gym_bimanual.tasks.lift_tray import LiftTrayEnv
 

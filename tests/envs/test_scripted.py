@@ -1,10 +1,9 @@
 """Scripted experts: a few seeds per task succeed; expert API and errors."""
 
+import gym_bimanual
 import gymnasium as gym
 import numpy as np
 import pytest
-
-import gym_bimanual
 from gym_bimanual.scripted import make_expert, rollout
 from gym_bimanual.scripted.core import top_down
 

@@ -1,11 +1,10 @@
 """Task behaviour: registration, seeding, action handling, difficulty options, success tests that can fail."""
 
+import gym_bimanual
 import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
-
-import gym_bimanual
 from gym_bimanual import robot
 from gym_bimanual.tasks.handover import HandoverDifficulty
 from gym_bimanual.tasks.lift_tray import PLATE_HALF

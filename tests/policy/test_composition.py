@@ -57,7 +57,7 @@ def test_asymmetric_router_gives_different_weights_per_arm():
 
 
 def test_masks_follow_configured_layout_right_arm_first():
-    masks = arm_masks(list(range(7, 14)), list(range(0, 7)), 14)
+    masks = arm_masks(list(range(7, 14)), list(range(7)), 14)
     assert masks[0, 7:].eq(1).all() and masks[0, :7].eq(0).all()
     assert torch.equal(masks.sum(0), torch.ones(14))
 

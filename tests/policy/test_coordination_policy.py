@@ -8,7 +8,10 @@ from lerobot.utils.feature_utils import dataset_to_policy_features
 from tiny_dataset import write_tiny_dataset
 
 from lerobot_hemidiff.configuration_hemidiff import HemiDiffConfig
-from lerobot_hemidiff.coordination import DEFAULT_ROBOT_DESCRIPTION, RobotDescriptionMismatchError
+from lerobot_hemidiff.coordination import (
+    DEFAULT_ROBOT_DESCRIPTION,
+    RobotDescriptionMismatchError,
+)
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
 
 HOME = np.array([0.0, -0.96, 1.16, 0.0, 0.5, 0.0, 1.0] * 2, dtype=np.float32)

@@ -15,7 +15,7 @@ ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
 
 def test_lerobot_train_help_lists_hemidiff_fields():
     out = subprocess.run(
-        [BIN / "lerobot-train", "--policy.type=hemidiff", "--help"], capture_output=True, text=True, env=ENV
+        [BIN / "lerobot-train", "--policy.type=hemidiff", "--help"], capture_output=True, text=True, env=ENV, check=False
     )
     assert out.returncode == 0, out.stderr[-2000:]
     for flag in ("--policy.router_mode", "--policy.experts", "--policy.left_arm_dims", "--policy.feature_concat",
@@ -33,7 +33,7 @@ def test_lerobot_train_trains_and_checkpoint_predicts(tmp_path):
         "--policy.n_action_steps=4", "--policy.num_train_timesteps=10", "--steps=3", "--batch_size=4",
         "--num_workers=0", "--save_freq=3", "--log_freq=1", f"--output_dir={out_dir}", "--wandb.enable=false",
     ]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "loss_router" in result.stdout + result.stderr
     checkpoint = out_dir / "checkpoints" / "last" / "pretrained_model"

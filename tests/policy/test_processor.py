@@ -3,7 +3,10 @@
 import torch
 from helpers import tiny_config
 
-from lerobot_hemidiff.processor_hemidiff import guard_stats, make_hemidiff_pre_post_processors
+from lerobot_hemidiff.processor_hemidiff import (
+    guard_stats,
+    make_hemidiff_pre_post_processors,
+)
 
 
 def stats():

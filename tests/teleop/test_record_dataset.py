@@ -88,7 +88,7 @@ def _start_recorder(root: Path, trajectory: Path) -> subprocess.Popen:
     # restore the default so the child gets KeyboardInterrupt like a recorder started from a terminal.
     return subprocess.Popen(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy(),
-        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509 (single-threaded child set-up)
     )
 
 
