@@ -210,6 +210,7 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) ->
     policy_cfg.pretrained_path = checkpoint
     policy_cfg.device = "cpu"
     policy_cfg.coordination_lambda = lam
+    policy_cfg.coordination_last_k_steps = args.last_k_steps
     policy = make_policy(cfg=policy_cfg, env_cfg=env_cfg).eval()
     preprocessor, postprocessor = make_pre_post_processors(
         policy_cfg=policy_cfg, pretrained_path=checkpoint, preprocessor_overrides={"device_processor": {"device": "cpu"}}
@@ -245,12 +246,20 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) ->
         rotation.append(float(r_err.mean()))
     close_envs(envs)
     return {
+        "lambda": lam,
+        "last_k_steps": args.last_k_steps,
         "episodes": args.eval_episodes,
         "success_rate": float(np.mean(successes)),
         "executed_translation_error_cm": 100 * float(np.mean(translation)),
         "executed_rotation_error_rad": float(np.mean(rotation)),
         "chunk_ms": 1e3 * float(np.mean(chunk_times)),
         "chunks": len(chunk_times),
+        "per_episode": {
+            "seed": list(range(args.eval_seed, args.eval_seed + args.eval_episodes)),
+            "success": successes,
+            "executed_translation_error_cm": [100 * t for t in translation],
+            "executed_rotation_error_rad": rotation,
+        },
     }
 
 
@@ -263,13 +272,17 @@ def stage_policy(args, results: dict) -> None:
                                              "steps", "batch_size", "down_dims", "seed")},
             **{k: getattr(args, k) for k in ("eval_episodes", "eval_seed", "threads")},
         }
+        commands = policy_results.setdefault("commands", {}).setdefault(task, [])
+        if args.command not in commands:
+            commands.append(args.command)
         rows = policy_results["tasks"].setdefault(task, {})
         for lam in args.lambdas:
-            if str(lam) in rows:
+            key = str(lam) if args.last_k_steps is None else f"{lam}, last {args.last_k_steps}"
+            if key in rows:
                 continue
-            rows[str(lam)] = _evaluate(task, checkpoint, data, lam, args, job)
-            print(task, lam, json.dumps(rows[str(lam)]), flush=True)
-            write(results)  # resumable: every finished (task, lambda) is kept
+            rows[key] = _evaluate(task, checkpoint, data, lam, args, job)
+            print(task, key, json.dumps(rows[key]), flush=True)
+            write(results)  # resumable: every finished (task, lambda, guided steps) is kept
 
 
 def write(results: dict) -> None:
@@ -310,18 +323,37 @@ def write(results: dict) -> None:
     if results.get("policy", {}).get("tasks"):
         pol = results["policy"]
         lines += [
-            f"## Trained policies (`{pol.get('command', '')}`)", "", f"Settings: `{json.dumps(pol['config'])}`.", "",
-            "| task | lambda | success | executed translation error (cm) | executed rotation error (rad) | ms / chunk |",
-            "|---|---|---|---|---|---|",
+            "## Trained policies", "",
+            *[f"- {task}: " + "; ".join(f"`{c}`" for c in cmds) for task, cmds in pol.get("commands", {}).items()],
+            "", f"Settings: `{json.dumps(pol['config'])}`.", "",
+            (
+                "Guided steps: `all` = every reverse step (`coordination_last_k_steps=None`, the paper's scheme), "
+                "`last k` = only the k least noisy of DDPM's 100 (the policy's default is k = 10). Each episode seeds "
+                "torch with its environment seed (the same noise for every row); ms / chunk is the mean time of one "
+                "`predict_action_chunk` in the closed loop. Executed error: the mean over each episode's steps of the "
+                "relative TCP pose (from `observation.state`) against the demonstrations' time-indexed reference."
+            ),
+            "",
+            ("| task | lambda | guided steps | success | executed translation error (cm) | executed rotation error (rad) "
+             "| ms / chunk |"),
+            "|---|---|---|---|---|---|---|",
         ]
         for task, rows in pol["tasks"].items():
             lines += [
-                f"| {task} | {lam} | {r['success_rate']:.2f} | {r['executed_translation_error_cm']:.2f} | "
-                f"{r['executed_rotation_error_rad']:.3f} | {r['chunk_ms']:.0f} |"
-                for lam, r in rows.items()
+                f"| {task} | {r.get('lambda', key)} | {_guided_steps(r, key)} | "
+                f"{r['success_rate']:.2f} ({round(r['success_rate'] * r['episodes'])}/{r['episodes']}) | "
+                f"{r['executed_translation_error_cm']:.2f} | {r['executed_rotation_error_rad']:.3f} | "
+                f"{r['chunk_ms']:.0f} |"
+                for key, r in rows.items()
             ]
-        lines.append("")
+        lines += ["", *[f"- {note}" for note in pol.get("notes", [])], ""]
     RESULTS.with_suffix(".md").write_text("\n".join(lines))
+
+
+def _guided_steps(row: dict, key: str) -> str:
+    if float(row.get("lambda", key)) == 0:
+        return "none"
+    return "all" if row.get("last_k_steps") is None else f"last {row['last_k_steps']}"
 
 
 def main() -> None:
@@ -340,13 +372,15 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="policy: seed of demos and training")
     parser.add_argument("--workdir", type=Path, default=Path("runs/coordination"), help="policy: data and checkpoints "
                         "(<workdir>/<task>/{data,train}, the main job's layout: a quickstart workdir can be reused)")
+    parser.add_argument("--last-k-steps", type=int, default=None, help="policy: guide only the last k reverse steps "
+                        "(`coordination_last_k_steps`; default: every step)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     path = RESULTS.with_suffix(".json")
     results = json.loads(path.read_text()) if path.exists() else {}
     results["meta"] = {"machine": MACHINE}
-    command = " ".join(["python", "benchmarks/coordination.py", *sys.argv[1:]])
+    command = args.command = " ".join(["python", "benchmarks/coordination.py", *sys.argv[1:]])
     if args.stage == "fk":
         results["fk"] = {"command": command, "torch_threads": args.threads, **stage_fk(args.repeats)}
     elif args.stage == "synthetic":
@@ -354,7 +388,7 @@ def main() -> None:
             "command": command, "torch_threads": args.threads, **stage_synthetic(args.lambdas, args.batch)
         }
     else:
-        results.setdefault("policy", {"config": {}, "tasks": {}})["command"] = command
+        results.setdefault("policy", {"config": {}, "tasks": {}}).pop("command", None)
         stage_policy(args, results)
     write(results)
     print(RESULTS.with_suffix(".md").read_text())

@@ -139,8 +139,10 @@ class HemiDiffConfig(PreTrainedConfig):
     coordination_mode: str = "time"
     # Clip on the norm of each chunk's energy gradient; None = no clipping.
     coordination_grad_clip: float | None = 100.0
-    # Guide only the last k reverse steps; None = every step.
-    coordination_last_k_steps: int | None = None
+    # Guide only the last k (least noisy) reverse steps; None = every step (the paper). 10 of DDPM-100's steps: on
+    # trained LiftTray/Handover policies every-step guidance at lambda >= 1 broke grasping (benchmarks/results/
+    # coordination.md) while the last 10 kept success and still cut the relative-pose error, for ~2% of a chunk.
+    coordination_last_k_steps: int | None = 10
     # MJCF or URDF of the robot for forward kinematics; None = the packaged gym_bimanual ALOHA description. Its text
     # is stored in the checkpoint, so a trained policy carries its kinematics.
     robot_description: str | None = None

@@ -51,7 +51,8 @@ def test_reference_comes_from_the_training_dataset(meta):
 
 def test_guidance_lowers_energy_and_lambda_zero_is_unguided(meta):
     torch.manual_seed(0)
-    guided = HemiDiffPolicy(config_for(meta, coordination_lambda=1.0), dataset_stats=meta.stats, dataset_meta=meta)
+    guided = HemiDiffPolicy(config_for(meta, coordination_lambda=1.0, coordination_last_k_steps=None),  # every step
+                            dataset_stats=meta.stats, dataset_meta=meta)
     unguided = HemiDiffPolicy(config_for(meta, coordination_lambda=0.0), dataset_stats=meta.stats, dataset_meta=meta)
     unguided.load_state_dict(guided.state_dict())
     guided.eval(), unguided.eval()
@@ -67,6 +68,22 @@ def test_guidance_lowers_energy_and_lambda_zero_is_unguided(meta):
     refs = guide.ref_translation[:, start:start + 4], guide.ref_rotation[:, start:start + 4]
     energy = guide.energy_fn
     assert energy(a_guided, *refs).sum() < energy(a_unguided, *refs).sum()
+
+
+def test_default_guides_the_last_10_of_ddpm_100_steps(meta):
+    policy = HemiDiffPolicy(config_for(meta, num_train_timesteps=100), dataset_stats=meta.stats, dataset_meta=meta)
+    assert policy.config.coordination_lambda == 1.0 and policy.config.coordination_last_k_steps == 10
+    calls = []
+    factory = policy.guide_factory
+
+    def recording_factory(p, batch):
+        guide = factory(p, batch)
+        calls.append(guide)
+        return guide
+
+    policy.guide_factory = recording_factory
+    policy.eval().predict_action_chunk(observation(policy, meta), noise=torch.randn(2, 8, 14))
+    assert [record.timestep for record in calls[0].history] == list(range(9, -1, -1))
 
 
 def test_checkpoint_keeps_reference_and_kinematics(meta, tmp_path):
