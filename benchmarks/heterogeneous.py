@@ -4,7 +4,7 @@ N/7 paired demos, versus Feature Concat trained on the N/7 paired demos. Success
 
     .venv/bin/python benchmarks/heterogeneous.py --small --workdir /tmp/hetero   # CPU-sized protocol
     .venv/bin/python benchmarks/heterogeneous.py --workdir runs/hetero           # full protocol (GPU)
-    .venv/bin/python benchmarks/heterogeneous.py --budget 10 --workdir /tmp/hb   # what the full protocol costs here
+    .venv/bin/python benchmarks/heterogeneous.py --budget 4 --workdir /tmp/hb    # what the full protocol costs here
 
 ``--budget K`` runs every step of the protocol on this machine's CPU with 7 RGB demos, K training steps per job and
 one evaluation episode per policy, and projects the protocol's wall time from the measured rates (demo seconds per
