@@ -12,8 +12,9 @@ checkpoint exists), then evaluates the same checkpoint for every ``coordination_
 evaluation rollout on ``--env.type=bimanual``, recording success, the mean executed relative TCP pose error
 against the demonstrations' time-indexed reference (from their ``observation.state``, window 5), and the time per
 action chunk (the extra cost of guidance is the difference to lambda = 0). Each evaluation episode seeds torch
-with its environment seed, so every lambda starts from the same diffusion noise. A finished (task, lambda) entry is
-not recomputed.
+with its environment seed, so every lambda starts from the same diffusion noise. ``--last-k-steps k`` guides only
+the last k reverse steps (the policy's default is 10; this script's default guides every step, the paper's scheme).
+A finished (task, lambda, guided steps) entry is not recomputed.
 """
 
 from __future__ import annotations
