@@ -1,0 +1,257 @@
+"""Fast sample reads for LeRobotDataset: array columns held as tensors, images decoded only at the rows a sample uses.
+
+LeRobot 0.6's `DatasetReader.get_item` formats whole rows, every column, through Python lists once for the sample's
+frame and once more per delta index (`hf_transform_to_torch`), so a sample with a 2-step observation window and a
+16-action chunk decodes every point cloud, tactile map and image of ~20 rows. `install()` replaces `get_item` with
+`read_item`, which returns the same dictionary (keys, values, dtypes, `*_is_pad`, episode clamping, image transforms,
+depth units, `task`) from a `ColumnStore`:
+
+- numeric and boolean columns (scalars, sequences, ArrayXD) are read once per process into tensors, with the dtypes
+  LeRobot's formatter gives them (floats -> float32, integers -> int64, bool -> bool), and a sample indexes them;
+- image columns (PNG in the parquet files) are decoded only at the rows of the sample, by the dataset's own
+  `datasets.Image` feature, into the same float32 CHW tensors as LeRobot's;
+- video features go through LeRobot's own decoder, unchanged.
+
+The store checks the columns against `meta/info.json` (every declared feature present, every array of its declared
+shape) and names the feature on a mismatch; a parquet file that cannot be read is named too. Columns of a kind the
+store does not hold (strings, language columns, nullable columns) leave that dataset on LeRobot's reader.
+
+The replacement is written for `SUPPORTED_LEROBOT`; on any other version `install()` leaves LeRobot alone. Set
+`HEMIDIFF_FAST_DATASET=0` to use LeRobot's reader. Installed when `lerobot_hemidiff` is imported, i.e. in every
+LeRobot CLI through the plugin discovery.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from importlib.metadata import version
+
+import datasets
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import torch
+from lerobot.configs import DEPTH_METER_UNIT
+from lerobot.datasets.dataset_reader import DatasetReader
+from lerobot.datasets.depth_utils import MM_PER_METRE
+from lerobot.datasets.io_utils import pil_to_chw_tensor
+from lerobot.datasets.language import LANGUAGE_COLUMNS
+from packaging.specifiers import SpecifierSet
+from torch import Tensor
+
+logger = logging.getLogger(__name__)
+
+SUPPORTED_LEROBOT = ">=0.6.1,<0.7"
+"""LeRobot versions whose `DatasetReader` internals `read_item` reproduces."""
+SWITCH = "HEMIDIFF_FAST_DATASET"
+"""Environment variable: `0` (or `false`, `off`) keeps LeRobot's own reader."""
+_STOCK = {"get_item": DatasetReader.get_item, "load": DatasetReader._load_hf_dataset}
+_announced = False
+
+
+def enabled() -> bool:
+    """Whether `SWITCH` allows the fast reader (default: yes)."""
+    return os.environ.get(SWITCH, "1").strip().lower() not in ("0", "false", "off", "no")
+
+
+def install() -> bool:
+    """Replace `DatasetReader.get_item` with `read_item` when the installed LeRobot is supported and `SWITCH` allows;
+    return whether it is installed. `uninstall()` restores LeRobot's methods."""
+    if not enabled() or version("lerobot") not in SpecifierSet(SUPPORTED_LEROBOT):
+        uninstall()
+        return False
+    DatasetReader.get_item = read_item
+    DatasetReader._load_hf_dataset = load_hf_dataset_naming_bad_files
+    return True
+
+
+def uninstall() -> None:
+    """Restore LeRobot's own reader methods."""
+    DatasetReader.get_item = _STOCK["get_item"]
+    DatasetReader._load_hf_dataset = _STOCK["load"]
+
+
+class ColumnStore:
+    """The columns of one loaded `hf_dataset` (rows in its order), read for random access.
+
+    `tensors[key]` is a (rows, *shape) tensor for each numeric or boolean column; `images[key]` the raw image
+    column, decoded per row on request. Raises ValueError, naming the feature, when a column declared in
+    `meta/info.json` is missing or holds arrays of another shape; `Unsupported` when a column is of a kind it does
+    not hold.
+    """
+
+    class Unsupported(Exception):
+        """A column the store does not hold (the dataset stays on LeRobot's reader)."""
+
+    def __init__(self, hf_dataset: datasets.Dataset, meta_features: dict[str, dict]):
+        self.source = hf_dataset
+        self.tensors: dict[str, Tensor] = {}
+        self.images: dict[str, tuple[datasets.Image, pa.ChunkedArray]] = {}
+        self.columns = list(hf_dataset.features)
+        table = hf_dataset.data
+        for key, feature in meta_features.items():
+            missing = key not in hf_dataset.features or table.column(key).null_count == len(table)
+            if feature["dtype"] != "video" and key not in LANGUAGE_COLUMNS and missing and len(table):
+                raise ValueError(
+                    f"feature {key!r} is declared in meta/info.json but the dataset's parquet files have no such "
+                    f"column (columns: {[k for k in self.columns if table.column(k).null_count < len(table)]})"
+                )
+        for key, hf_feature in hf_dataset.features.items():
+            column = table.column(key)
+            if key in LANGUAGE_COLUMNS or column.null_count:
+                raise self.Unsupported(f"column {key!r} ({'language' if key in LANGUAGE_COLUMNS else 'has nulls'})")
+            if isinstance(hf_feature, datasets.Image):
+                self.images[key] = (hf_feature, column)
+                continue
+            values = column_to_numpy(key, column)
+            declared = meta_features.get(key, {}).get("shape")
+            if declared is not None and tuple(declared) != (1,) and values.shape[1:] != tuple(declared):
+                raise ValueError(
+                    f"feature {key!r}: meta/info.json declares shape {tuple(declared)}, the parquet data holds "
+                    f"{values.shape[1:]}"
+                )
+            self.tensors[key] = torch.from_numpy(values).to(torch_dtype(key, values.dtype))
+        index = self.tensors["index"]
+        self.relative = torch.full((int(index.max()) + 1,), -1, dtype=torch.long)
+        self.relative[index] = torch.arange(len(index))
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.numel() * t.element_size() for t in self.tensors.values())
+
+    def rows(self, key: str, relative: Tensor | int) -> Tensor:
+        """Column `key` at relative row(s) `relative`, as LeRobot's formatter returns it (stacked for a list)."""
+        if key in self.tensors:
+            rows = self.tensors[key][relative]
+            return rows.clone() if isinstance(relative, int) else rows  # a row is a view: never hand out the store
+        feature, column = self.images[key]
+        if isinstance(relative, int):
+            return pil_to_chw_tensor(feature.decode_example(column[relative].as_py()))
+        return torch.stack([pil_to_chw_tensor(feature.decode_example(column[i].as_py())) for i in relative.tolist()])
+
+    def row(self, idx: int, skip: set[str]) -> dict[str, Tensor]:
+        """Every column at relative row `idx` except those in `skip` (filled by the caller), in the dataset's
+        column order."""
+        return {key: self.rows(key, idx) for key in self.columns if key not in skip}
+
+
+def column_to_numpy(key: str, column: pa.ChunkedArray) -> np.ndarray:
+    """A numeric, boolean or fixed-shape nested-list column as one (rows, *shape) array; `Unsupported` otherwise."""
+    arrays = [chunk.storage if isinstance(chunk, pa.ExtensionArray) else chunk for chunk in column.chunks]
+    shape: tuple[int, ...] = ()
+    flat = []
+    for array in arrays:
+        dims = []
+        while pa.types.is_list(array.type) or pa.types.is_fixed_size_list(array.type) or pa.types.is_large_list(
+            array.type
+        ):
+            lengths = np.unique(array.value_lengths().to_numpy(zero_copy_only=False)) if len(array) else []
+            if len(lengths) > 1:
+                raise ValueError(f"feature {key!r}: rows hold arrays of different lengths {lengths.tolist()}")
+            dims.append(int(lengths[0]) if len(lengths) else 0)
+            array = array.flatten()
+        if not (pa.types.is_integer(array.type) or pa.types.is_floating(array.type) or pa.types.is_boolean(array.type)):
+            raise ColumnStore.Unsupported(f"column {key!r} of type {column.type}")
+        if flat and tuple(dims) != shape:
+            raise ValueError(f"feature {key!r}: parquet chunks hold arrays of shapes {shape} and {tuple(dims)}")
+        shape = tuple(dims)
+        flat.append(array.to_numpy(zero_copy_only=False))
+    if not flat:
+        raise ColumnStore.Unsupported(f"column {key!r} is empty")
+    return np.concatenate(flat).reshape(-1, *shape)
+
+
+def torch_dtype(key: str, dtype: np.dtype) -> torch.dtype:
+    """The dtype `torch.tensor` gives LeRobot's formatted Python values: float32, int64 or bool."""
+    if np.issubdtype(dtype, np.floating):
+        return torch.float32
+    if np.issubdtype(dtype, np.integer):
+        return torch.int64
+    if dtype == np.bool_:
+        return torch.bool
+    raise ColumnStore.Unsupported(f"column {key!r} of dtype {dtype}")
+
+
+def column_store(reader: DatasetReader) -> ColumnStore | None:
+    """The reader's store, built on first use for its current `hf_dataset`; None keeps it on LeRobot's path."""
+    cached = getattr(reader, "_hemidiff_store", None)
+    if cached is not None and (cached is False or cached.source is reader.hf_dataset):
+        return cached or None
+    try:
+        store = ColumnStore(reader.hf_dataset, reader._meta.features)
+    except ColumnStore.Unsupported as reason:
+        logger.info("lerobot_hemidiff: LeRobot's dataset reader is used for %s: %s", reader.root, reason)
+        reader._hemidiff_store = False
+        return None
+    reader._hemidiff_store = store
+    announce(store)
+    return store
+
+
+def announce(store: ColumnStore) -> None:
+    """Say once per run (not again in each DataLoader worker) that the fast reader is in use."""
+    global _announced
+    worker = torch.utils.data.get_worker_info()
+    if _announced or (worker is not None and worker.id > 0):
+        return
+    _announced = True
+    logger.info(
+        "lerobot_hemidiff: fast LeRobotDataset reads (written for lerobot%s, installed %s): %d array columns in "
+        "memory (%.0f MB), %d image columns decoded per sample row; %s=0 restores LeRobot's reader",
+        SUPPORTED_LEROBOT, version("lerobot"), len(store.tensors), store.nbytes / 1e6, len(store.images), SWITCH,
+    )
+
+
+def read_item(self: DatasetReader, idx) -> dict:
+    """`DatasetReader.get_item` from the reader's `ColumnStore`: the same dictionary, read column-wise."""
+    store = column_store(self)
+    if store is None:
+        return _STOCK["get_item"](self, idx)
+    idx = int(idx)
+    queried = set(self.delta_indices or ()) - set(self._meta.video_keys)
+    item = store.row(idx, skip=queried)
+    ep_idx, abs_idx = int(store.tensors["episode_index"][idx]), int(store.tensors["index"][idx])
+
+    query_indices = None
+    if self.delta_indices is not None:
+        query_indices, padding = self._get_query_indices(abs_idx, ep_idx)
+        to_relative = store.relative if self._absolute_to_relative_idx is not None else None
+        relative = {
+            key: torch.tensor(q) if to_relative is None else to_relative[torch.tensor(q)]
+            for key, q in query_indices.items()
+        }
+        item |= {key: store.rows(key, rel) for key, rel in relative.items() if key in queried}
+        item |= padding
+        item = {key: item[key] for key in [*store.columns, *padding] if key in item}  # LeRobot's key order
+
+    if self._meta.video_keys:
+        timestamps = {
+            key: store.rows("timestamp", relative[key]).tolist() if query_indices and key in query_indices
+            else [item["timestamp"].item()]
+            for key in self._meta.video_keys
+        }
+        item = {**self._query_videos(timestamps, ep_idx), **item}
+
+    if self._image_transforms is not None:
+        for cam in self._meta.camera_keys:
+            if cam not in self._meta.depth_keys:
+                item[cam] = self._image_transforms(item[cam])
+    for key, unit in self._image_depth_units.items():
+        if key in item and unit is not None and unit != self._depth_output_unit:
+            item[key] = item[key] * MM_PER_METRE if unit == DEPTH_METER_UNIT else item[key] / MM_PER_METRE
+    item["task"] = self._meta.tasks.iloc[int(item["task_index"])].name
+    return item
+
+
+def load_hf_dataset_naming_bad_files(self: DatasetReader) -> datasets.Dataset:
+    """LeRobot's `_load_hf_dataset`; when it fails on a parquet file that cannot be read, the error names it."""
+    try:
+        return _STOCK["load"](self)
+    except Exception as error:  # datasets wraps a bad file in DatasetGenerationError: find the file
+        for path in sorted((self.root / "data").glob("*/*.parquet")):
+            try:
+                pq.read_table(path)
+            except (pa.ArrowException, OSError) as file_error:
+                raise ValueError(f"cannot read dataset file {path}: {file_error}") from error
+        raise
