@@ -29,6 +29,8 @@ DEFAULT_MODALITY_KEYS = {
 """Default observation key of each non-image modality (`rgb` reads every `observation.images.*`)."""
 
 ROUTER_MODES = ("asymmetric", "global", "uniform", "fixed")
+NOISE_SCHEDULERS = ("DDPM", "DDIM", "DPMSolver")
+"""`noise_scheduler_type` values: diffusers' DDPM, DDIM and DPM-Solver++ (2nd-order multistep)."""
 
 
 @dataclass
@@ -170,7 +172,7 @@ class HemiDiffConfig(PreTrainedConfig):
     gradient_checkpointing: bool = False
 
     # --- Noise scheduler ---
-    # DDPM or DDIM (both from diffusers; the same trained model serves either).
+    # DDPM, DDIM or DPMSolver (DPM-Solver++ 2M), all from diffusers; the same trained model serves each.
     noise_scheduler_type: str = "DDPM"
     # Diffusion steps of the forward process.
     num_train_timesteps: int = 100
@@ -219,8 +221,15 @@ class HemiDiffConfig(PreTrainedConfig):
         super().__post_init__()
         if self.router_mode not in ROUTER_MODES:
             raise ValueError(f"`router_mode` must be one of {ROUTER_MODES}, got {self.router_mode!r}.")
-        if self.noise_scheduler_type not in ("DDPM", "DDIM"):
-            raise ValueError(f"`noise_scheduler_type` must be DDPM or DDIM, got {self.noise_scheduler_type!r}.")
+        if self.noise_scheduler_type not in NOISE_SCHEDULERS:
+            raise ValueError(
+                f"`noise_scheduler_type` must be one of {NOISE_SCHEDULERS}, got {self.noise_scheduler_type!r}."
+            )
+        if self.noise_scheduler_type == "DPMSolver" and self.clip_sample and self.clip_sample_range != 1.0:
+            raise ValueError(
+                "`noise_scheduler_type=DPMSolver` clips the sample to [-1, 1] only: `clip_sample_range` must be 1.0 "
+                f"(or `clip_sample` false), got {self.clip_sample_range}."
+            )
         if self.prediction_type != "epsilon":
             raise ValueError(
                 "HemiDiff composes experts at the noise level: `prediction_type` must be 'epsilon', "

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 from coordination_helpers import write_lerobot_dataset
-from diffusers import DDIMScheduler, DDPMScheduler
+from diffusers import DDIMScheduler, DDPMScheduler, DPMSolverMultistepScheduler
 from gym_bimanual.robot import HOME_QPOS
 
 from lerobot_hemidiff.coordination import (
@@ -18,8 +18,11 @@ HORIZON, BATCH = 8, 4
 
 
 def _scheduler(kind="DDPM", prediction_type="epsilon"):
+    schedule = dict(num_train_timesteps=100, beta_schedule="squaredcos_cap_v2", prediction_type=prediction_type)
+    if kind == "DPMSolver":
+        return DPMSolverMultistepScheduler(**schedule, thresholding=True, dynamic_thresholding_ratio=1.0)
     cls = DDPMScheduler if kind == "DDPM" else DDIMScheduler
-    return cls(num_train_timesteps=100, beta_schedule="squaredcos_cap_v2", clip_sample=True, prediction_type=prediction_type)
+    return cls(**schedule, clip_sample=True)
 
 
 def _sample(scheduler, noise, steps, guide=None, seed=0):
@@ -70,7 +73,7 @@ def test_one_guided_step_lowers_the_energy(robot_kinematics, demonstrations):
         assert (guide.energy(guided) < guide.energy(plain)).all(), int(t)
 
 
-@pytest.mark.parametrize(("kind", "steps"), [("DDPM", 100), ("DDIM", 10)])
+@pytest.mark.parametrize(("kind", "steps"), [("DDPM", 100), ("DDIM", 10), ("DPMSolver", 10)])
 def test_guided_sampling_ends_with_lower_energy_than_unguided(robot_kinematics, demonstrations, kind, steps):
     guidance = _guidance(robot_kinematics, demonstrations, coordination_lambda=1.0)
     guide = guidance.chunk_guide(_scheduler(kind), HORIZON, current_step=torch.tensor([0, 7, 14, 40]))

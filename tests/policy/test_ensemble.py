@@ -78,7 +78,7 @@ def test_chunk_denoiser_matches_loop_at_every_scheduled_step(policy):
             torch.testing.assert_close(denoiser.at(noisy, t), looped, atol=TOL, rtol=0)
 
 
-@pytest.mark.parametrize("scheduler_type,steps", [("DDPM", None), ("DDIM", 4)])
+@pytest.mark.parametrize("scheduler_type,steps", [("DDPM", None), ("DDIM", 4), ("DPMSolver", 5)])
 def test_whole_reverse_loop_gives_the_same_actions(policy, scheduler_type, steps):
     config = policy.config
     config.noise_scheduler_type, config.num_inference_steps = scheduler_type, steps
@@ -97,17 +97,13 @@ def test_whole_reverse_loop_gives_the_same_actions(policy, scheduler_type, steps
         def batched(sample, t):
             return compose_noise(denoiser.at(sample, t), *weights, policy.model.arm_masks)
 
-        runs = [
-            reverse_diffusion(
-                scheduler,
-                fn,
-                noisy,
-                generator=torch.Generator().manual_seed(7),
-            )
-            for fn in (looped, batched)
-        ]
+        runs = []
+        for fn in (looped, batched):
+            scheduler.set_timesteps(steps or config.num_train_timesteps)  # resets a multistep solver's history
+            runs.append(reverse_diffusion(scheduler, fn, noisy, generator=torch.Generator().manual_seed(7)))
     assert not torch.equal(runs[0], noisy)
-    torch.testing.assert_close(runs[1], runs[0], atol=TOL, rtol=0)
+    # DPM-Solver++'s x0 estimate divides by sqrt(alphabar) (~0.02 at the first step): it magnifies rounding ~50x
+    torch.testing.assert_close(runs[1], runs[0], atol=TOL * (10 if scheduler_type == "DPMSolver" else 1), rtol=0)
 
 
 def test_gradients_match_the_loop(policy):

@@ -6,6 +6,7 @@ from helpers import input_features, random_batch, tiny_config
 
 from lerobot_hemidiff.configuration_hemidiff import ExpertSpec
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
+from lerobot_hemidiff.sampling import make_noise_scheduler
 
 
 @pytest.fixture(scope="module")
@@ -132,3 +133,12 @@ def test_feature_concat_zero_fills_a_missing_modality():
     del batch["observation.tactile"]
     actions = policy.predict_action_chunk(batch)
     assert torch.isfinite(actions).all()
+
+
+def test_scheduler_choices_and_the_dpmsolver_clip_range_are_validated():
+    with pytest.raises(ValueError, match=r"`noise_scheduler_type` must be one of \('DDPM', 'DDIM', 'DPMSolver'\)"):
+        tiny_config(noise_scheduler_type="Euler")
+    with pytest.raises(ValueError, match=r"DPMSolver.*`clip_sample_range` must be 1.0.*got 2.0"):
+        tiny_config(noise_scheduler_type="DPMSolver", clip_sample_range=2.0)
+    scheduler = make_noise_scheduler(tiny_config(noise_scheduler_type="DPMSolver"))
+    assert scheduler.config.algorithm_type == "dpmsolver++" and scheduler.config.thresholding
