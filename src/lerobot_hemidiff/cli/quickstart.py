@@ -45,9 +45,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--batch-size", type=int, default=64, help="training batch size")
     parser.add_argument("--down-dims", default="[64,128,256]", help="U-Net channels per stage")
     parser.add_argument("--save-freq", type=int, default=None, help="checkpoint every N steps (default: at the end)")
-    parser.add_argument("--num-workers", type=int, default=2, help="data-loader processes (LeRobotDataset decodes "
-                        "array features row by row in Python: the data, not the networks, bound a CPU step)")
-    parser.add_argument("--eval-episodes", type=int, default=10, help="evaluation episodes")
+    parser.add_argument("--num-workers", type=int, default=0, help="data-loader processes; 0 reads in the training "
+                        "process, which the fast dataset reader makes cheap, and leaves every core to the update")
+    parser.add_argument("--eval-episodes", type=int, default=20, help="evaluation episodes")
     parser.add_argument("--ddim-steps", type=int, default=None, help="evaluate with DDIM and this many reverse steps "
                         "(same trained model); default: DDPM with all 100 (DDIM-10 measured far worse, quickstart.md)")
     parser.add_argument("--workdir", type=Path, default=Path("runs/quickstart"), help="where data, checkpoints and "
