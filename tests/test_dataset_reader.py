@@ -99,6 +99,14 @@ def test_the_fast_reader_is_what_reads_and_a_sample_does_not_share_the_store(roo
     assert dataset[3]["index"] == 3
 
 
+def test_a_dataset_too_large_for_memory_stays_on_lerobots_reader(root, monkeypatch, caplog):
+    monkeypatch.setattr(dataset_reader, "MEMORY_SHARE", 0.0)
+    with caplog.at_level(logging.INFO, logger="lerobot_hemidiff.dataset_reader"):
+        fast = read_all(root, fast=True, delta_timestamps=HEMIDIFF_WINDOWS)
+    assert any("exceed 0% of the available memory" in r.getMessage() for r in caplog.records)
+    assert_same_samples(read_all(root, fast=False, delta_timestamps=HEMIDIFF_WINDOWS), fast)
+
+
 def test_switched_off_lerobots_reader_is_used(root, monkeypatch):
     monkeypatch.setenv(SWITCH, "0")
     assert not dataset_reader.install()

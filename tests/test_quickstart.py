@@ -61,9 +61,9 @@ def test_default_difficulty_is_the_main_jobs_for_lift_tray_and_easy_elsewhere(tm
     assert demos[demos.index("--difficulty") + 1] == "easy" and value(evaluation, "--env.difficulty") == "easy"
 
 
-def test_ddim_evaluation_switches_the_scheduler_not_only_the_step_count(tmp_path):
+def test_the_evaluation_sampler_is_the_checkpoints_unless_asked(tmp_path):
     _, _, evaluation = commands(tmp_path)
-    assert not any(c.startswith("--policy.noise_scheduler_type") for c in evaluation)
-    _, _, evaluation = commands(tmp_path, "--ddim-steps", "10")
-    assert value(evaluation, "--policy.noise_scheduler_type") == "DDIM"
+    assert not any(c.startswith(("--policy.noise_scheduler_type", "--policy.num_inference_steps")) for c in evaluation)
+    _, _, evaluation = commands(tmp_path, "--noise-scheduler", "DPMSolver", "--inference-steps", "10")
+    assert value(evaluation, "--policy.noise_scheduler_type") == "DPMSolver"
     assert value(evaluation, "--policy.num_inference_steps") == "10"

@@ -13,8 +13,9 @@ depth units, `task`) from a `ColumnStore`:
 - video features go through LeRobot's own decoder, unchanged.
 
 The store checks the columns against `meta/info.json` (every declared feature present, every array of its declared
-shape) and names the feature on a mismatch; a parquet file that cannot be read is named too. Columns of a kind the
-store does not hold (strings, language columns, nullable columns) leave that dataset on LeRobot's reader.
+shape) and names the feature on a mismatch; a parquet file that cannot be read is named too. A dataset with columns
+of a kind the store does not hold (strings, language columns, nullable columns), or whose arrays would take more than
+`MEMORY_SHARE` of the available memory, stays on LeRobot's reader (logged).
 
 The replacement is written for `SUPPORTED_LEROBOT`; on any other version `install()` leaves LeRobot alone. Set
 `HEMIDIFF_FAST_DATASET=0` to use LeRobot's reader. Installed when `lerobot_hemidiff` is imported, i.e. in every
@@ -30,6 +31,7 @@ from importlib.metadata import version
 import datasets
 import numpy as np
 import pyarrow as pa
+import psutil
 import pyarrow.parquet as pq
 import torch
 from lerobot.configs import DEPTH_METER_UNIT
@@ -46,6 +48,8 @@ SUPPORTED_LEROBOT = ">=0.6.1,<0.7"
 """LeRobot versions whose `DatasetReader` internals `read_item` reproduces."""
 SWITCH = "HEMIDIFF_FAST_DATASET"
 """Environment variable: `0` (or `false`, `off`) keeps LeRobot's own reader."""
+MEMORY_SHARE = 0.5
+"""The array columns are held in memory only when they fit in this share of the available memory."""
 _STOCK = {"get_item": DatasetReader.get_item, "load": DatasetReader._load_hf_dataset}
 _announced = False
 
@@ -97,6 +101,11 @@ class ColumnStore:
                     f"feature {key!r} is declared in meta/info.json but the dataset's parquet files have no such "
                     f"column (columns: {[k for k in self.columns if table.column(k).null_count < len(table)]})"
                 )
+        array_bytes = sum(table.column(k).nbytes for k, f in hf_dataset.features.items()
+                          if not isinstance(f, datasets.Image))
+        if array_bytes > MEMORY_SHARE * psutil.virtual_memory().available:
+            raise self.Unsupported(f"its array columns ({array_bytes / 1e9:.1f} GB) exceed {MEMORY_SHARE:.0%} of the "
+                                   "available memory")
         for key, hf_feature in hf_dataset.features.items():
             column = table.column(key)
             if key in LANGUAGE_COLUMNS or column.null_count:

@@ -20,6 +20,8 @@ import sys
 import time
 from pathlib import Path
 
+from lerobot_hemidiff.configuration_hemidiff import NOISE_SCHEDULERS
+
 BIN = Path(sys.executable).parent
 MAIN_JOB_DIFFICULTY = '{"xy_range": [0.01, 0.01], "yaw_range_deg": 2.0}'
 """The default difficulty of LiftTray-v0 here: easy with the tray's pose randomised by +-1 cm and +-2 degrees instead
@@ -48,8 +50,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--num-workers", type=int, default=0, help="data-loader processes; 0 reads in the training "
                         "process, which the fast dataset reader makes cheap, and leaves every core to the update")
     parser.add_argument("--eval-episodes", type=int, default=20, help="evaluation episodes")
-    parser.add_argument("--ddim-steps", type=int, default=None, help="evaluate with DDIM and this many reverse steps "
-                        "(same trained model); default: DDPM with all 100 (DDIM-10 measured far worse, quickstart.md)")
+    parser.add_argument("--noise-scheduler", choices=NOISE_SCHEDULERS, default=None, help="evaluate with this "
+                        "sampler (same trained model; default: the checkpoint's, DDPM)")
+    parser.add_argument("--inference-steps", type=int, default=None, help="reverse steps per chunk at evaluation "
+                        "(default: the checkpoint's, all 100)")
     parser.add_argument("--workdir", type=Path, default=Path("runs/quickstart"), help="where data, checkpoints and "
                         "evaluation results go")
     parser.add_argument("--seed", type=int, default=0, help="seed of demos and training")
@@ -110,8 +114,10 @@ def eval_command(args: argparse.Namespace, checkpoint: Path, eval_dir: Path, mod
         f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1",
         f"--output_dir={eval_dir}", "--policy.device=cpu", f"--seed={args.seed + 10_000}",
     ]
-    if args.ddim_steps:
-        cmd += ["--policy.noise_scheduler_type=DDIM", f"--policy.num_inference_steps={args.ddim_steps}"]
+    if args.noise_scheduler:
+        cmd.append(f"--policy.noise_scheduler_type={args.noise_scheduler}")
+    if args.inference_steps:
+        cmd.append(f"--policy.num_inference_steps={args.inference_steps}")
     return cmd
 
 
