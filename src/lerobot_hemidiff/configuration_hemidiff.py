@@ -8,12 +8,15 @@ pose (Eq. 8-9). Every field below can be set from the command line, e.g. `--poli
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
+
+logger = logging.getLogger(__name__)
 
 MODALITIES = ("rgb", "pointcloud", "semantic", "tactile", "state", "concat")
 """Expert modalities: `semantic` is the DINO/semantic point-feature slot, `concat` the Feature Concat baseline."""
@@ -29,6 +32,7 @@ DEFAULT_MODALITY_KEYS = {
 """Default observation key of each non-image modality (`rgb` reads every `observation.images.*`)."""
 
 ROUTER_MODES = ("asymmetric", "global", "uniform", "fixed")
+COORDINATION_MODES = ("time", "proprio")
 NOISE_SCHEDULERS = ("DDPM", "DDIM", "DPMSolver")
 """`noise_scheduler_type` values: diffusers' DDPM, DDIM and DPM-Solver++ (2nd-order multistep)."""
 
@@ -219,24 +223,24 @@ class HemiDiffConfig(PreTrainedConfig):
 
     def __post_init__(self):
         super().__post_init__()
-        if self.router_mode not in ROUTER_MODES:
-            raise ValueError(f"`router_mode` must be one of {ROUTER_MODES}, got {self.router_mode!r}.")
-        if self.noise_scheduler_type not in NOISE_SCHEDULERS:
-            raise ValueError(
-                f"`noise_scheduler_type` must be one of {NOISE_SCHEDULERS}, got {self.noise_scheduler_type!r}."
-            )
+        try:
+            self._validate_values()
+        except ValueError as err:
+            # draccus replaces this error by "Couldn't instantiate class HemiDiffConfig": log it so that a
+            # `lerobot-train` / `lerobot-eval` user sees which field is wrong.
+            logger.error("HemiDiffConfig: %s", err)
+            raise
+
+    def _validate_values(self) -> None:
+        """Raise a ValueError naming the first field whose value is out of its allowed set or range."""
+        for name, ok, allowed in self._value_rules():
+            if not ok:
+                raise ValueError(f"`{name}` must be {allowed}, got {getattr(self, name)!r}.")
         if self.noise_scheduler_type == "DPMSolver" and self.clip_sample and self.clip_sample_range != 1.0:
             raise ValueError(
                 "`noise_scheduler_type=DPMSolver` clips the sample to [-1, 1] only: `clip_sample_range` must be 1.0 "
                 f"(or `clip_sample` false), got {self.clip_sample_range}."
             )
-        if self.prediction_type != "epsilon":
-            raise ValueError(
-                "HemiDiff composes experts at the noise level: `prediction_type` must be 'epsilon', "
-                f"got {self.prediction_type!r}."
-            )
-        if self.coordination_mode not in ("time", "proprio"):
-            raise ValueError(f"`coordination_mode` must be 'time' or 'proprio', got {self.coordination_mode!r}.")
         for spec in self.experts:
             if spec.modality not in MODALITIES:
                 raise ValueError(f"Expert {spec.name!r}: unknown modality {spec.modality!r}; known: {MODALITIES}.")
@@ -254,6 +258,35 @@ class HemiDiffConfig(PreTrainedConfig):
                 f"`horizon` ({self.horizon}) must be a multiple of the U-Net's downsampling factor {factor} "
                 f"(len(down_dims) = {len(self.down_dims)})."
             )
+
+    def _value_rules(self) -> list[tuple[str, bool, str]]:
+        """(field, value is allowed, the allowed values in words) for every field with a fixed set or range."""
+        steps = self.num_inference_steps
+        last_k = self.coordination_last_k_steps
+        return [
+            ("router_mode", self.router_mode in ROUTER_MODES, f"one of {ROUTER_MODES}"),
+            ("noise_scheduler_type", self.noise_scheduler_type in NOISE_SCHEDULERS, f"one of {NOISE_SCHEDULERS}"),
+            ("prediction_type", self.prediction_type == "epsilon",
+             "'epsilon' (HemiDiff composes experts at the noise level)"),
+            ("coordination_mode", self.coordination_mode in COORDINATION_MODES, f"one of {COORDINATION_MODES}"),
+            ("n_obs_steps", self.n_obs_steps >= 1, "an integer >= 1"),
+            ("horizon", self.horizon >= 1, "an integer >= 1"),
+            ("n_action_steps", self.n_action_steps >= 1, "an integer >= 1"),
+            ("drop_n_last_frames", self.drop_n_last_frames >= 0, "an integer >= 0"),
+            ("down_dims", len(self.down_dims) >= 1 and min(self.down_dims) >= 1, "a non-empty list of channels >= 1"),
+            ("num_train_timesteps", self.num_train_timesteps >= 1, "an integer >= 1"),
+            ("num_inference_steps", steps is None or 1 <= steps <= self.num_train_timesteps,
+             f"null or an integer in [1, num_train_timesteps={self.num_train_timesteps}]"),
+            ("router_modality_dropout", 0.0 <= self.router_modality_dropout < 1.0, "in [0, 1)"),
+            ("coordination_lambda", self.coordination_lambda >= 0.0, ">= 0 (0 = unguided)"),
+            ("coordination_window", self.coordination_window >= 1 and self.coordination_window % 2 == 1,
+             "a positive odd integer"),
+            ("coordination_last_k_steps", last_k is None or last_k >= 1, "null or an integer >= 1"),
+            ("normalization_min_range", self.normalization_min_range >= 0.0, ">= 0"),
+            ("normalization_min_std", self.normalization_min_std >= 0.0, ">= 0"),
+            ("ema_max_decay", 0.0 <= self.ema_max_decay <= 1.0, "in [0, 1]"),
+            ("optimizer_lr", self.optimizer_lr > 0.0, "> 0"),
+        ]
 
     # ------------------------------------------------------------------ lerobot hooks
     def get_optimizer_preset(self) -> AdamWConfig:
@@ -296,17 +329,30 @@ class HemiDiffConfig(PreTrainedConfig):
         key = DEFAULT_MODALITY_KEYS[modality]
         return [key] if key in features else []
 
+    def sensor_modalities(self) -> list[str]:
+        """The sensor modalities present in `input_features`, in `SENSOR_MODALITIES` order."""
+        return [m for m in SENSOR_MODALITIES if self.modality_keys(m)]
+
+    def describe_inputs(self) -> str:
+        """What the dataset offers, for error messages: its modalities and observation keys."""
+        keys = list(self.input_features or {})
+        return f"the dataset has modalities {[*self.sensor_modalities(), 'state']} (observation keys {keys})"
+
     def derive_experts(self) -> list[ExpertSpec]:
-        """The experts used when `experts` is empty: one per modality present (or one concat expert)."""
+        """The experts used when `experts` is empty: one per modality of `modalities` (empty: every sensor modality
+        of the dataset), or one concat expert. A requested modality the dataset lacks raises; with nothing requested
+        and no sensor modality in the dataset, one `state` expert is built and logged."""
         if self.feature_concat:
             return [ExpertSpec(name="concat", modality="concat", input_keys=self.modality_keys("concat"))]
-        wanted = self.modalities or list(SENSOR_MODALITIES)
-        specs = [
-            ExpertSpec(name=m, modality=m, input_keys=self.modality_keys(m))
-            for m in wanted
-            if m == "state" or self.modality_keys(m)
-        ]
-        return specs or [ExpertSpec(name="state", modality="state")]
+        missing = [m for m in self.modalities if m != "state" and not self.modality_keys(m)]
+        if missing:
+            raise ValueError(f"`modalities` requests {missing}, which the dataset lacks: {self.describe_inputs()}.")
+        wanted = self.modalities or self.sensor_modalities()
+        if not wanted:
+            logger.warning("HemiDiff: the dataset has no sensor modality (%s): training one `state` expert.",
+                           self.describe_inputs())
+            wanted = ["state"]
+        return [ExpertSpec(name=m, modality=m, input_keys=self.modality_keys(m)) for m in wanted]
 
     def validate_features(self) -> None:
         """Check features, experts and arm layout; fill in default experts and keys. Raises ValueError naming the
@@ -330,7 +376,7 @@ class HemiDiffConfig(PreTrainedConfig):
             unknown = [m for m in self.train_experts if m not in {x for s in self.experts for x in (s.name, s.modality)}]
             if unknown:
                 raise ValueError(f"`train_experts` names unknown experts {unknown}; experts are "
-                                 f"{[s.name for s in self.experts]}.")
+                                 f"{[s.name for s in self.experts]}; {self.describe_inputs()}.")
             self.experts = [s for s in self.experts if s.name in self.train_experts or s.modality in self.train_experts]
         names = [s.name for s in self.experts]
         if len(set(names)) != len(names) or "router" in names:
@@ -340,7 +386,9 @@ class HemiDiffConfig(PreTrainedConfig):
         known = set(names) | {s.modality for s in self.experts}
         unknown = [m for m in self.disabled_modalities if m not in known]
         if unknown:
-            raise ValueError(f"`disabled_modalities` names unknown experts {unknown}; experts are {names}.")
+            raise ValueError(
+                f"`disabled_modalities` names unknown experts {unknown}; experts are {names}; {self.describe_inputs()}."
+            )
         if self.router_mode == "fixed" and len(self.router_fixed_weights) not in (len(names), 2 * len(names)):
             raise ValueError(
                 f"router_mode=fixed needs {len(names)} or {2 * len(names)} `router_fixed_weights` "
@@ -383,7 +431,7 @@ class HemiDiffConfig(PreTrainedConfig):
             )
         for key in spec.input_keys:
             if key not in features:
-                raise ValueError(f"Expert {spec.name!r}: missing observation key {key!r} in input features.")
+                raise ValueError(f"Expert {spec.name!r}: missing observation key {key!r}; {self.describe_inputs()}.")
             modality = spec.modality if spec.modality != "concat" else modality_of_key(key, features)
             check_feature_shape(key, features[key], modality)
         if spec.modality == "rgb":

@@ -208,6 +208,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
     def select_action(self, batch: dict[str, Tensor], noise: Tensor | None = None) -> Tensor:
         """One action per call; a new chunk is denoised every `n_action_steps` calls (lerobot's DP scheme)."""
         batch = {k: v for k, v in batch.items() if k != ACTION}
+        self._check_observation(batch)
         for key, queue in self._queues.items():
             if key == ACTION:
                 continue
@@ -225,6 +226,29 @@ class HemiDiffPolicy(PreTrainedPolicy):
         return self._queues[ACTION].popleft()
 
     # ------------------------------------------------------------------ helpers
+    def _check_observation(self, batch: dict[str, Tensor]) -> None:
+        """Refuse an env observation (B, *shape) that cannot feed the trained policy: a key whose shape differs from
+        the training features or that is not floating point, or keys missing for every expert (a key only some
+        experts need masks those experts)."""
+        if OBS_STATE not in batch:
+            raise ValueError(f"Missing observation key {OBS_STATE!r}: every HemiDiff expert needs proprioception.")
+        features = self.config.input_features
+        for key in self._queues:
+            if key == ACTION or key not in batch:
+                continue
+            trained, given = tuple(features[key].shape), tuple(batch[key].shape[1:])
+            if given != trained:
+                raise ValueError(f"observation key {key!r}: the policy was trained on shape {trained}, "
+                                 f"the env gives {given} (batch shape {tuple(batch[key].shape)}).")
+            if not torch.is_floating_point(batch[key]):
+                raise ValueError(f"observation key {key!r} must be floating point as in training, "
+                                 f"got {batch[key].dtype}.")
+        experts = self.config.experts
+        if not any(spec.modality == "concat" or all(k in batch for k in spec.input_keys) for spec in experts):
+            missing = sorted({k for spec in experts for k in spec.input_keys if k not in batch})
+            raise ValueError(f"missing observation key(s) {missing} that every expert needs (experts "
+                             f"{self.expert_names}); the env gives {sorted(batch)}.")
+
     def _check_state(self, batch: dict[str, Tensor]) -> None:
         if OBS_STATE not in batch:
             raise ValueError(f"Missing observation key {OBS_STATE!r}: every HemiDiff expert needs proprioception.")
