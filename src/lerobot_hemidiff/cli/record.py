@@ -36,6 +36,7 @@ from typing import Protocol
 
 import draccus
 import numpy as np
+from draccus.utils import DecodingError, ParsingError
 from lerobot.teleoperators.config import TeleoperatorConfig
 
 from lerobot_hemidiff.dataset_writer import DemoWriter
@@ -386,7 +387,12 @@ def main(args: list[str] | None = None) -> int:
 
     logging.basicConfig(level=logging.INFO)
     register_third_party_plugins()
-    cfg = draccus.parse(RecordConfig, args=args)
+    try:
+        cfg = draccus.parse(RecordConfig, args=args)
+    except (DecodingError, ParsingError) as error:
+        # draccus reports a failed __post_init__ as "Couldn't instantiate class RecordConfig": show the reason.
+        print(f"hemidiff-record: error: {error.__cause__ or error}", file=sys.stderr)
+        return 2
     try:
         saved = record(cfg)
     except KeyboardInterrupt:
