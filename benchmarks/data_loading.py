@@ -1,4 +1,4 @@
-"""Training-sample cost of LeRobotDataset per recorded modality set: what bounds a CPU training step.
+"""Training-sample cost of LeRobotDataset per recorded modality set, LeRobot's reader vs this project's fast reader.
 
 Run from the repository root:
 
@@ -6,11 +6,12 @@ Run from the repository root:
 
 For each configuration, ``hemidiff-demos`` records ``--episodes`` LiftTray episodes into a temporary dataset;
 then ``LeRobotDataset`` with HemiDiff's default windows (2 observation steps, 16 actions) is indexed
-``--samples`` times at spread-out frames, as lerobot-train's data loader does, and the median milliseconds per
+``--samples`` times at spread-out frames, as lerobot-train's data loader does, once with LeRobot's own reader
+(``HEMIDIFF_FAST_DATASET`` off) and once with ``lerobot_hemidiff.dataset_reader``, and the median milliseconds per
 sample are reported, with the time a batch of 64 takes in one loader process. LeRobot 0.6 decodes non-video
 features row by row into Python lists (``hf_transform_to_torch``), and every delta-timestamp query decodes whole
 rows, so array-valued features (point clouds, tactile pads) are paid for on every one of the ~20 rows a sample
-touches. Writes ``benchmarks/results/data_loading.json`` and ``.md``.
+touches; the fast reader indexes in-memory columns. Writes ``benchmarks/results/data_loading.json`` and ``.md``.
 """
 
 from __future__ import annotations
@@ -39,22 +40,28 @@ CONFIGS = {
     "pointcloud, 256 points": (["pointcloud"], 256),
     "pointcloud, 512 points": (["pointcloud"], 512),
     "pointcloud 256 + tactile": (["pointcloud", "tactile"], 256),
+    "one 96x128 camera + pointcloud 128 + tactile": (["rgb", "pointcloud", "tactile"], 128),
 }
 """Name -> (modalities, points per cloud)."""
-OBSERVATION_KEYS = {"pointcloud": "observation.pointcloud", "tactile": "observation.tactile"}
+OBSERVATION_KEYS = {"pointcloud": "observation.pointcloud", "tactile": "observation.tactile",
+                    "rgb": "observation.images.top"}
 
 
 def record(root: Path, modalities: list[str], points: int, episodes: int) -> None:
     subprocess.run(
         [str(BIN / "hemidiff-demos"), "--task", "LiftTray-v0", "--episodes", str(episodes), "--root", str(root),
-         "--num-points", str(points), "--workspace-box", *map(str, TABLE_FREE_BOX), "--modalities", *modalities],
+         "--num-points", str(points), "--workspace-box", *map(str, TABLE_FREE_BOX), "--cameras", "top",
+         "--modalities", *modalities],
         check=True, capture_output=True,
     )
 
 
-def ms_per_sample(root: Path, modalities: list[str], samples: int) -> float:
+def ms_per_sample(root: Path, modalities: list[str], samples: int, fast: bool) -> float:
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+    from lerobot_hemidiff import dataset_reader
+
+    dataset_reader.install() if fast else dataset_reader.uninstall()
     observation = ["observation.state", *(OBSERVATION_KEYS[m] for m in modalities)]
     delta = {key: [-0.1, 0.0] for key in observation} | {"action": [i / 10 for i in range(16)]}
     dataset = LeRobotDataset("local/data_loading", root=root, delta_timestamps=delta)
@@ -77,12 +84,16 @@ def main() -> None:
         for name, (modalities, points) in CONFIGS.items():
             root = Path(tmp) / name.replace(" ", "_").replace(",", "").replace("+", "and")
             record(root, modalities, points, args.episodes)
-            ms = ms_per_sample(root, modalities, args.samples)
-            rows.append({"config": name, "modalities": modalities, "num_points": points, "ms_per_sample": ms,
-                         "s_per_batch_64": 64 * ms / 1e3})
+            stock, fast = (ms_per_sample(root, modalities, args.samples, use_fast) for use_fast in (False, True))
+            rows.append({"config": name, "modalities": modalities, "num_points": points, "ms_per_sample": stock,
+                         "s_per_batch_64": 64 * stock / 1e3, "fast_ms_per_sample": fast,
+                         "fast_s_per_batch_64": 64 * fast / 1e3})
             print(json.dumps(rows[-1]), flush=True)
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=Path(__file__).parent).stdout.strip()
     result = {
         "command": "python benchmarks/data_loading.py " + " ".join(sys.argv[1:]),
+        "git_commit": commit,
         "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU",
         "load_average": os.getloadavg(),
         "rows": rows,
@@ -91,15 +102,19 @@ def main() -> None:
     (RESULTS / "data_loading.json").write_text(json.dumps(result, indent=2) + "\n")
     lines = [
         "# LeRobotDataset sample cost per recorded modality set", "",
-        f"Command: `{result['command']}`; {result['machine']}; load average after {result['load_average']}.",
+        f"Command: `{result['command']}` at commit {result['git_commit']}; {result['machine']}; load average after "
+        f"{tuple(round(v, 1) for v in result['load_average'])}.",
         (
             "One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default "
             "windows); median over spread-out frames; point clouds cropped above the table top."
         ),
         "",
-        "| recorded | ms per sample | s per batch of 64 (one loader process) |", "|---|---|---|",
+        "| recorded | LeRobot's reader: ms per sample | s per batch of 64 | fast reader: ms per sample | s per batch "
+        "of 64 | speed-up |", "|---|---|---|---|---|---|",
     ]
-    lines += [f"| {r['config']} | {r['ms_per_sample']:.1f} | {r['s_per_batch_64']:.2f} |" for r in rows]
+    lines += [f"| {r['config']} | {r['ms_per_sample']:.1f} | {r['s_per_batch_64']:.2f} | "
+              f"{r['fast_ms_per_sample']:.2f} | {r['fast_s_per_batch_64']:.3f} | "
+              f"{r['ms_per_sample'] / r['fast_ms_per_sample']:.0f}x |" for r in rows]
     (RESULTS / "data_loading.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -144,14 +144,15 @@ class HemiDiffPolicy(PreTrainedPolicy):
         if self.config.do_mask_loss_for_padding and f"{ACTION}_is_pad" in batch:
             valid = (~batch[f"{ACTION}_is_pad"]).to(actions.dtype)
 
+        target = noise if self.config.prediction_type == "epsilon" else actions
         losses = {
-            name: _masked_mse(expert_eps[i], noise, valid * available[:, i, None])
+            name: _masked_mse(expert_eps[i], target, valid * available[:, i, None])
             for i, name in enumerate(self.expert_names)
             if not self.config.train_router_only
         }
         weights = self.model.router([c.detach() for c in conds], self._router_training_mask(available))
         composed = compose_noise(expert_eps.detach(), *weights, self.model.arm_masks)
-        losses["router"] = _masked_mse(composed, noise, valid)
+        losses["router"] = _masked_mse(composed, target, valid)
         return losses, weights
 
     @torch.no_grad()

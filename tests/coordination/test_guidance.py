@@ -196,3 +196,23 @@ def test_build_from_a_dataset_and_reload_from_its_state_dict(tmp_path, demonstra
     other = CoordinationGuidance(CoordinationEnergy(cartesian_kinematics, None, None), DemonstrationReference())
     with pytest.raises(RobotDescriptionMismatchError, match="point `robot_description` at the robot"):
         other.load_state_dict(trained.state_dict())
+
+
+@pytest.mark.parametrize("kind", ["DDPM", "DDIM"])
+def test_sample_prediction_is_guided_to_the_same_step_as_epsilon_prediction(robot_kinematics, demonstrations, kind):
+    """A model predicting x0 and one predicting the equivalent eps take the same guided reverse step."""
+    guidance = _guidance(robot_kinematics, demonstrations, coordination_lambda=1.0)
+    steps = []
+    for prediction in ("epsilon", "sample"):
+        scheduler = _scheduler(kind, prediction_type=prediction)
+        scheduler.config.clip_sample = False  # clipping x0 would make the two parametrisations differ
+        scheduler.set_timesteps(10 if kind == "DDIM" else 100)
+        guide = guidance.chunk_guide(scheduler, HORIZON, current_step=torch.tensor([0, 7, 14, 40]))
+        t = scheduler.timesteps[-3]
+        x, eps = _noise(2).clamp(-1, 1), 0.1 * _noise(3)
+        alphabar = scheduler.alphas_cumprod[int(t)]
+        output = eps if prediction == "epsilon" else (x - (1 - alphabar).sqrt() * eps) / alphabar.sqrt()
+        guided = guide(x, output, t)
+        assert not torch.equal(guided, output)
+        steps.append(scheduler.step(guided, t, x, generator=torch.Generator().manual_seed(0)).prev_sample)
+    torch.testing.assert_close(steps[1], steps[0], atol=1e-5, rtol=0)

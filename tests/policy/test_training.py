@@ -4,6 +4,7 @@ import pytest
 import torch
 from helpers import random_batch, tiny_config
 
+from lerobot_hemidiff.composition import compose_noise
 from lerobot_hemidiff.ema import ema_decay
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy, _masked_mse
 
@@ -154,3 +155,22 @@ def test_train_experts_builds_only_the_named_experts():
     assert policy.expert_names == ["tactile"]
     with pytest.raises(ValueError, match="unknown experts"):
         HemiDiffPolicy(tiny_config(train_experts=["sonar"]))
+
+
+def test_sample_prediction_trains_every_expert_and_the_router_on_the_clean_chunk():
+    torch.manual_seed(0)
+    policy = HemiDiffPolicy(tiny_config(prediction_type="sample", router_modality_dropout=0.0)).train()
+    batch = random_batch(policy.config)
+    torch.manual_seed(1)
+    losses, weights = policy.compute_losses(batch)
+    torch.manual_seed(1)  # the same noise and timesteps again: rebuild the experts' predictions by hand
+    noise = torch.randn_like(batch["action"])
+    timesteps = torch.randint(0, policy.config.num_train_timesteps, (noise.shape[0],))
+    noisy = policy.noise_scheduler.add_noise(batch["action"], noise, timesteps)
+    conds, _ = policy.model.encode(batch)
+    predictions = policy.model.expert_noise(noisy, timesteps, conds)
+    for i, name in enumerate(policy.expert_names):
+        assert losses[name].item() == pytest.approx((predictions[i] - batch["action"]).pow(2).mean().item(), rel=1e-5)
+        assert losses[name].item() != pytest.approx((predictions[i] - noise).pow(2).mean().item(), rel=1e-3)
+    composed = compose_noise(predictions, *weights, policy.model.arm_masks)
+    assert losses["router"].item() == pytest.approx((composed - batch["action"]).pow(2).mean().item(), rel=1e-5)

@@ -13,6 +13,11 @@ as an addition to ``eps`` would raise E.) ``sqrt(1 - alphabar_k)`` converts a sc
 ``-lambda * E``. The gradient goes through forward kinematics only: it is taken w.r.t. a detached copy of
 the sample, never through the denoising networks. ``lambda = 0`` returns ``eps`` itself (the same object),
 so sampling is exactly the unguided one.
+
+With ``prediction_type="sample"`` the networks predict the clean chunk ``x_0`` instead; the guide applies the same
+shift in noise units and returns the ``x_0`` it implies, ``x_0 - lambda * (1 - alphabar_k) / sqrt(alphabar_k) *
+clip(grad_x E)`` (from ``x_0 = (x_k - sqrt(1 - alphabar_k) * eps) / sqrt(alphabar_k)``), so the sampler takes
+the same step either way.
 """
 
 from __future__ import annotations
@@ -87,6 +92,7 @@ class ChunkGuide:
         return timestep in {int(t) for t in self.scheduler.timesteps[-self.last_k_steps :]}
 
     def __call__(self, sample: torch.Tensor, eps: torch.Tensor, timestep: int | torch.Tensor) -> torch.Tensor:
+        """The guided model output at ``timestep``: noise (epsilon prediction) or clean chunk (sample prediction)."""
         step = int(timestep)
         if self.coordination_lambda == 0 or not self.is_guided(step):
             return eps
@@ -105,8 +111,11 @@ class ChunkGuide:
         if self.grad_clip_norm is not None:
             factor = (self.grad_clip_norm / grad_norm.clamp_min(1e-12)).clamp(max=1.0)
             grad = grad * factor.view(-1, *([1] * (grad.ndim - 1)))
-        scale = float((1.0 - self.scheduler.alphas_cumprod[step]).sqrt())
-        return eps + (self.coordination_lambda * scale * grad).to(eps.dtype)
+        alphabar = float(self.scheduler.alphas_cumprod[step])
+        shift = self.coordination_lambda * (1.0 - alphabar) ** 0.5 * grad  # in noise units
+        if self.scheduler.config.prediction_type == "sample":
+            shift = -shift * ((1.0 - alphabar) / alphabar) ** 0.5
+        return eps + shift.to(eps.dtype)
 
 
 class CoordinationGuidance(nn.Module):
@@ -223,11 +232,11 @@ class CoordinationGuidance(nn.Module):
         proprio: torch.Tensor | None = None,
         current_action_index: int = 0,
     ) -> ChunkGuide:
-        """The guide for one chunk, for a diffusers scheduler (DDPM or DDIM) with epsilon prediction; see
+        """The guide for one chunk, for a diffusers scheduler with epsilon or sample prediction; see
         :meth:`chunk_steps` for the other arguments."""
-        if scheduler.config.prediction_type != "epsilon":
+        if scheduler.config.prediction_type not in ("epsilon", "sample"):
             raise ValueError(
-                f"coordination guidance is defined for epsilon prediction; the scheduler predicts "
+                f"coordination guidance is defined for epsilon or sample prediction; the scheduler predicts "
                 f"{scheduler.config.prediction_type!r}"
             )
         ref_translation, ref_rotation = self.reference.at_steps(
