@@ -4,6 +4,7 @@ import pytest
 import torch
 from helpers import input_features, random_batch, tiny_config
 
+from lerobot_hemidiff import modeling_hemidiff as modeling
 from lerobot_hemidiff.configuration_hemidiff import ExpertSpec
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
 from lerobot_hemidiff.sampling import make_noise_scheduler
@@ -69,13 +70,19 @@ def test_select_action_replans_every_n_action_steps(policy):
         return original(*args, **kwargs)
 
     policy.predict_action_chunk = spy
+    n = policy.config.n_action_steps
     try:
         batch = {k: v[:, -1] for k, v in random_batch(policy.config, with_action=False).items()}
-        actions = [policy.select_action(batch) for _ in range(2 * policy.config.n_action_steps)]
+        noise = torch.randn(3, policy.config.horizon, 14)
+        actions = [policy.select_action(batch, noise=noise) for _ in range(2 * n)]
     finally:
         del policy.predict_action_chunk
     assert len(calls) == 2
-    assert actions[0].shape == (3, 14)
+    # The returned actions are the chunk's actions in order (one chunk per n_action_steps calls).
+    stacked = {k: torch.stack([v] * policy.config.n_obs_steps, dim=1) for k, v in batch.items()}
+    chunk = policy.predict_action_chunk(stacked, noise=noise)
+    for step, action in enumerate(actions):
+        assert torch.equal(action, chunk[:, step % n]), step
 
 
 def test_nan_state_raises(policy):
@@ -128,11 +135,17 @@ def test_default_experts_follow_dataset_features():
 
 
 def test_feature_concat_zero_fills_a_missing_modality():
+    torch.manual_seed(0)
     policy = HemiDiffPolicy(tiny_config(feature_concat=True)).eval()
     batch = random_batch(policy.config, with_action=False)
+    noise = torch.randn(3, policy.config.horizon, 14)
+    real = policy.predict_action_chunk(batch, noise=noise)
+    zeros = policy.predict_action_chunk({**batch, "observation.tactile": torch.zeros_like(batch["observation.tactile"])},
+                                        noise=noise)
     del batch["observation.tactile"]
-    actions = policy.predict_action_chunk(batch)
-    assert torch.isfinite(actions).all()
+    missing = policy.predict_action_chunk(batch, noise=noise)
+    assert torch.equal(missing, zeros)
+    assert not torch.allclose(missing, real)
 
 
 def test_scheduler_choices_and_the_dpmsolver_clip_range_are_validated():
@@ -142,3 +155,41 @@ def test_scheduler_choices_and_the_dpmsolver_clip_range_are_validated():
         tiny_config(noise_scheduler_type="DPMSolver", clip_sample_range=2.0)
     scheduler = make_noise_scheduler(tiny_config(noise_scheduler_type="DPMSolver"))
     assert scheduler.config.algorithm_type == "dpmsolver++" and scheduler.config.thresholding
+
+
+def test_the_returned_chunk_starts_at_the_current_observation_step(policy, monkeypatch):
+    horizon, n = policy.config.horizon, policy.config.n_action_steps
+    trajectory = torch.arange(horizon, dtype=torch.float32)[None, :, None].expand(3, horizon, 14)
+    monkeypatch.setattr(modeling, "reverse_diffusion", lambda *args, **kwargs: trajectory)
+    chunk = policy.predict_action_chunk(random_batch(policy.config, with_action=False))
+    start = policy.config.n_obs_steps - 1  # the action at the current (last) observation step
+    assert torch.equal(chunk, trajectory[:, start : start + n])
+
+
+def test_a_modality_that_disappears_mid_episode_is_masked_not_served_stale(policy):
+    policy.reset()
+    n = policy.config.n_action_steps
+    batch = {k: v[:, -1] for k, v in random_batch(policy.config, with_action=False).items()}
+    tactile = policy.expert_names.index("tactile")
+    for _ in range(n):
+        policy.select_action(batch)
+    assert bool((policy.last_info["router_weights_left"][:, tactile] > 0).all())
+    without = {k: v for k, v in batch.items() if k != "observation.tactile"}
+    policy.select_action(without)  # the second chunk is planned without tactile
+    assert torch.equal(policy.last_info["router_weights_left"][:, tactile], torch.zeros(3))
+    assert torch.equal(policy.last_info["router_weights_right"][:, tactile], torch.zeros(3))
+
+
+def test_reset_restarts_the_episode_step_the_time_reference_reads(policy):
+    n = policy.config.n_action_steps
+    seen, original = [], policy.guide_factory
+    policy.guide_factory = lambda p, batch: seen.append(p._episode_step)  # returns None: unguided
+    try:
+        batch = {k: v[:, -1] for k, v in random_batch(policy.config, with_action=False).items()}
+        for _episode in range(2):
+            policy.reset()
+            for _ in range(2 * n):
+                policy.select_action(batch)
+    finally:
+        policy.guide_factory = original
+    assert seen == [0, n, 0, n]

@@ -91,14 +91,27 @@ def test_by_default_padded_actions_are_trained_on_like_lerobots_diffusion(policy
 def test_expert_trains_only_on_frames_with_its_modality(policy):
     batch = random_batch(policy.config)
     batch["observation.tactile"][0] = float("nan")
-    losses, _ = policy.compute_losses(batch)
+    losses = seeded_losses(policy, batch)
     assert all(torch.isfinite(v) for v in losses.values())
     params = list(policy.model.experts[2].parameters())
     for g in grads(losses["tactile"], params):
         assert g is None or torch.isfinite(g).all()
+    # Sample 0 is masked for the tactile expert only: its data moves the other experts' losses, not tactile's.
+    changed = {k: v.clone() for k, v in batch.items()}
+    changed["observation.state"][0] += 0.5
+    changed_losses = seeded_losses(policy, changed)
+    assert torch.equal(changed_losses["tactile"], losses["tactile"])
+    for name in ("rgb", "pointcloud"):
+        assert not torch.allclose(changed_losses[name], losses[name])
     del batch["observation.tactile"]
     losses, _ = policy.compute_losses(batch)
     assert losses["tactile"].item() == 0.0
+
+
+def seeded_losses(policy, batch):
+    """compute_losses with the same noise and timesteps on every call."""
+    torch.manual_seed(0)
+    return policy.compute_losses(batch)[0]
 
 
 def test_optim_params_exclude_ema_copy(policy):
