@@ -107,3 +107,20 @@ def test_missing_modality_is_masked_on_both_arms():
         assert torch.all(weights[:, 1] == 0)  # pointcloud missing for every sample
         assert weights[1, 2] == 0 and weights[0, 2] > 0  # tactile non-finite only for sample 1
         assert torch.allclose(weights.sum(-1), torch.ones(3))
+
+
+@pytest.mark.parametrize("mode", ["asymmetric", "global"])
+def test_features_of_an_unavailable_expert_do_not_change_the_other_weights(mode):
+    torch.manual_seed(0)
+    router = Router(mode, [5, 5, 5])
+    features = [torch.randn(4, 5) for _ in range(3)]
+    available = torch.tensor([[True, False, True]] * 4)
+    weights = router(features, available)
+    other = router([features[0], 100 * torch.randn(4, 5), features[2]], available)
+    for w, w_other in zip(weights, other, strict=True):
+        assert torch.equal(w, w_other)
+        assert torch.all(w[:, 1] == 0)
+    # Guard: the same change does move the weights while the expert is available.
+    everything = torch.ones(4, 3, dtype=torch.bool)
+    assert not torch.allclose(router(features, everything)[0],
+                              router([features[0], 100 * torch.randn(4, 5), features[2]], everything)[0])
