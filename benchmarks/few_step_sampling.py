@@ -8,7 +8,8 @@ Each row evaluates the quickstart's checkpoint with `lerobot-eval` exactly as th
 settings and evaluation seeds, `hemidiff-quickstart`'s own command), with the row's `--policy.*` overrides: the
 sampler (DDPM, DDIM or DPM-Solver++), its number of reverse steps (= network evaluations per chunk), and which
 reverse steps the coordination guidance acts on. Resumable: a row whose `eval_info.json` exists is read, not rerun.
-Writes `benchmarks/results/few_step_sampling.json` and `.md` with the git commit and the load average.
+Writes `benchmarks/results/few_step_sampling_<prediction type>.json` and `.md` with the git commit and the load
+average. A main job trained with `hemidiff-quickstart --prediction-type sample` is measured the same way.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def evaluate(name: str, flags: list[str], overrides: list[str], args) -> dict:
 def markdown(result: dict) -> str:
     base = result["rows"][0]
     lines = [
-        "# Few-step sampling on the main job's checkpoint", "",
+        f"# Few-step sampling on a main-job checkpoint (prediction_type={result['prediction_type']})", "",
         f"Command: `{result['command']}` at commit {result['git_commit']}; {result['machine']}; load average "
         f"{result['load_average_before'][0]:.1f} before, {result['load_average_after'][0]:.1f} after. Checkpoint: "
         f"{result['checkpoint']}. Every row: `lerobot-eval` as the main job runs it, {base['episodes']} episodes on "
@@ -86,20 +87,24 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workdir", type=Path, default=Path("runs/quickstart"), help="a finished main job's workdir")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per row (same seeds)")
-    parser.add_argument("--out", type=Path, default=RESULTS / "few_step_sampling")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="results path without suffix (default: results/few_step_sampling_<prediction type>)")
     args = parser.parse_args(argv)
     load_before = os.getloadavg()
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                            cwd=Path(__file__).parent).stdout.strip()
+    checkpoint = args.workdir / "train" / "checkpoints" / "last" / "pretrained_model"
+    prediction_type = json.loads((checkpoint / "config.json").read_text())["prediction_type"]
+    args.out = args.out or RESULTS / f"few_step_sampling_{prediction_type}"
     rows = []
     for name, (flags, overrides) in ROWS.items():
         rows.append(evaluate(name, flags, overrides, args))
         print(json.dumps({k: rows[-1][k] for k in ("name", "successes", "episodes", "wall_s")}), flush=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).parent).stdout.strip()
     result = {
         "command": "python benchmarks/few_step_sampling.py " + " ".join(argv or sys.argv[1:]), "git_commit": commit,
         "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU",
         "load_average_before": load_before, "load_average_after": os.getloadavg(),
-        "checkpoint": str(args.workdir / "train" / "checkpoints" / "last" / "pretrained_model"), "rows": rows,
+        "checkpoint": str(checkpoint), "prediction_type": prediction_type, "rows": rows,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")

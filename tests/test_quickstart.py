@@ -67,3 +67,10 @@ def test_the_evaluation_sampler_is_the_checkpoints_unless_asked(tmp_path):
     _, _, evaluation = commands(tmp_path, "--noise-scheduler", "DPMSolver", "--inference-steps", "10")
     assert value(evaluation, "--policy.noise_scheduler_type") == "DPMSolver"
     assert value(evaluation, "--policy.num_inference_steps") == "10"
+
+
+def test_prediction_type_reaches_training_only_when_asked(tmp_path):
+    _, train, _ = commands(tmp_path)
+    assert not any(c.startswith("--policy.prediction_type") for c in train)
+    _, train, _ = commands(tmp_path, "--prediction-type", "sample")
+    assert value(train, "--policy.prediction_type") == "sample"

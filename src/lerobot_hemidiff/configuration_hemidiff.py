@@ -34,6 +34,8 @@ DEFAULT_MODALITY_KEYS = {
 ROUTER_MODES = ("asymmetric", "global", "uniform", "fixed")
 COORDINATION_MODES = ("time", "proprio")
 NOISE_SCHEDULERS = ("DDPM", "DDIM", "DPMSolver")
+PREDICTION_TYPES = ("epsilon", "sample")
+"""`prediction_type` values: what every expert's U-Net predicts (the noise, or the clean action chunk)."""
 """`noise_scheduler_type` values: diffusers' DDPM, DDIM and DPM-Solver++ (2nd-order multistep)."""
 
 
@@ -188,7 +190,8 @@ class HemiDiffConfig(PreTrainedConfig):
     beta_start: float = 0.0001
     # Last beta of linear schedules.
     beta_end: float = 0.02
-    # What the U-Nets predict (composition at the noise level requires "epsilon").
+    # What the U-Nets predict: the noise ("epsilon") or the clean action chunk ("sample"); the composition is the
+    # same weighted sum of either (linear in the prediction, weights summing to 1 per arm).
     prediction_type: str = "epsilon"
     # Clip the denoised sample to [-clip_sample_range, clip_sample_range] (actions are min-max normalised).
     clip_sample: bool = True
@@ -266,8 +269,7 @@ class HemiDiffConfig(PreTrainedConfig):
         return [
             ("router_mode", self.router_mode in ROUTER_MODES, f"one of {ROUTER_MODES}"),
             ("noise_scheduler_type", self.noise_scheduler_type in NOISE_SCHEDULERS, f"one of {NOISE_SCHEDULERS}"),
-            ("prediction_type", self.prediction_type == "epsilon",
-             "'epsilon' (HemiDiff composes experts at the noise level)"),
+            ("prediction_type", self.prediction_type in PREDICTION_TYPES, f"one of {PREDICTION_TYPES}"),
             ("coordination_mode", self.coordination_mode in COORDINATION_MODES, f"one of {COORDINATION_MODES}"),
             ("n_obs_steps", self.n_obs_steps >= 1, "an integer >= 1"),
             ("horizon", self.horizon >= 1, "an integer >= 1"),

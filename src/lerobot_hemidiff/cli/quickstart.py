@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from lerobot_hemidiff.configuration_hemidiff import NOISE_SCHEDULERS
+from lerobot_hemidiff.configuration_hemidiff import NOISE_SCHEDULERS, PREDICTION_TYPES
 
 BIN = Path(sys.executable).parent
 MAIN_JOB_DIFFICULTY = '{"xy_range": [0.01, 0.01], "yaw_range_deg": 2.0}'
@@ -46,6 +46,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--steps", type=int, default=3000, help="training steps")
     parser.add_argument("--batch-size", type=int, default=64, help="training batch size")
     parser.add_argument("--down-dims", default="[64,128,256]", help="U-Net channels per stage")
+    parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default=None, help="what the experts' U-Nets "
+                        "predict: the noise (epsilon) or the clean action chunk (sample); default: the policy's")
     parser.add_argument("--save-freq", type=int, default=None, help="checkpoint every N steps (default: at the end)")
     parser.add_argument("--num-workers", type=int, default=0, help="data-loader processes; 0 reads in the training "
                         "process, which the fast dataset reader makes cheap, and leaves every core to the update")
@@ -100,6 +102,7 @@ def train_command(args: argparse.Namespace, data: Path, train_dir: Path, modalit
         f"--steps={args.steps}", f"--batch_size={args.batch_size}", f"--save_freq={args.save_freq or args.steps}",
         "--log_freq=100", f"--num_workers={args.num_workers}", f"--seed={args.seed}", f"--output_dir={train_dir}",
         "--wandb.enable=false",
+        *([f"--policy.prediction_type={args.prediction_type}"] if args.prediction_type else []),
     ]
 
 
