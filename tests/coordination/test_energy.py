@@ -22,7 +22,9 @@ from lerobot_hemidiff.coordination import (
 def test_rotation_angle_is_the_geodesic_angle(angle):
     axes = torch.nn.functional.normalize(torch.randn(5, 3, generator=torch.Generator().manual_seed(0)), dim=-1)
     R = rotation_about(axes, angle)
-    torch.testing.assert_close(rotation_angle(R), torch.full((5,), angle), atol=2e-4, rtol=0)
+    # Relative: a float32 acos of the trace is off by the whole angle at 1e-4 rad (cos rounds to 1). The atol covers
+    # the 1e-6 rad that the sin^2 floor (kept for finite gradients) leaves at the identity.
+    torch.testing.assert_close(rotation_angle(R), torch.full((5,), angle), atol=2e-6, rtol=1e-3)
 
 
 def test_rotation_angle_gradient_is_finite_and_zero_at_the_identity():

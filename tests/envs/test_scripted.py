@@ -26,11 +26,21 @@ def test_expert_actions_are_valid_and_reset_restarts_the_plan():
         assert action.shape == (14,) and action.dtype == np.float32
         assert env.action_space.contains(action)
         obs, *_ = env.step(action)
-    assert expert.phase != "approach" or expert._steps > 0
+    # After reset the expert acts exactly as a freshly built one whose generator is in the same state.
+    rng = np.random.default_rng()
+    rng.bit_generator.state = expert.rng.bit_generator.state
     expert.reset()
     assert expert.index == -1
-    expert(env.reset(seed=1)[0])
-    assert expert.phase == "approach"
+    fresh_env = gym.make("gym_bimanual/LiftTray-v0", modalities=())
+    fresh = make_expert(fresh_env, rng)
+    obs, fresh_obs = env.reset(seed=1)[0], fresh_env.reset(seed=1)[0]
+    for _ in range(15):
+        action, fresh_action = expert(obs), fresh(fresh_obs)
+        np.testing.assert_array_equal(action, fresh_action)
+        obs, fresh_obs = env.step(action)[0], fresh_env.step(fresh_action)[0]
+    assert expert.phase == fresh.phase and expert.index == fresh.index
+    env.close()
+    fresh_env.close()
 
 
 def test_same_seeds_give_the_same_demonstration():
@@ -60,3 +70,12 @@ def test_top_down_rotation_points_fingers_down_and_keeps_the_closing_axis():
 def test_make_expert_rejects_unknown_envs():
     with pytest.raises(ValueError, match="no scripted expert for CartPoleEnv"):
         make_expert(gym.make("CartPole-v1"), np.random.default_rng(0))
+
+
+@pytest.mark.parametrize("difficulty", ["medium", "hard"])
+@pytest.mark.parametrize("task", list(gym_bimanual.TASKS))
+def test_expert_succeeds_at_medium_and_hard(task, difficulty):
+    env = gym.make(f"gym_bimanual/{task}-v0", modalities=(), difficulty=difficulty)
+    result = rollout(env, make_expert(env, np.random.default_rng(0)), 0)
+    env.close()
+    assert result.success and result.stage == env.unwrapped.num_stages, result

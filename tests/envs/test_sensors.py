@@ -129,6 +129,8 @@ def test_semantic_points_share_the_cloud_xyz_and_carry_class_embeddings():
         np.tile(class_embedding("world"), (on_table.sum(), 1)),
     )
     on_cube = np.abs(obs["semantic"][:, 2] - CUBE_TOP) < 1e-3
+    assert on_table.sum() >= 100 and on_cube.sum() >= 3  # both classes are seen, so the checks below bite
+    assert not np.allclose(class_embedding("cube"), class_embedding("world"))
     np.testing.assert_allclose(
         obs["semantic"][on_cube, 3:],
         np.tile(class_embedding("cube"), (on_cube.sum(), 1)),

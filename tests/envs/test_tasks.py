@@ -6,6 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 from gym_bimanual import robot
+from gym_bimanual.base_env import TaskStatus
 from gym_bimanual.tasks.handover import HandoverDifficulty
 from gym_bimanual.tasks.lift_tray import PLATE_HALF
 from gym_bimanual.tasks.peg_in_hole import PEG_HALF, SOCKET_HALF_LENGTH
@@ -156,3 +157,18 @@ def test_occluded_cube_hidden_from_top_and_left_wrist_cameras():
             env.data.qpos[adr : adr + 3] = saved
     finally:
         renderer.close()
+
+
+def test_success_needs_hold_steps_consecutive_successful_steps(monkeypatch):
+    env = gym.make("gym_bimanual/LiftTray-v0", modalities=(), difficulty={"hold_steps": 3})
+    u = env.unwrapped
+    env.reset(seed=0)
+    pattern = iter([True, True, False, True, True, True])  # the streak breaks once, then holds for 3 steps
+    monkeypatch.setattr(u, "_evaluate", lambda: TaskStatus(stage=u.num_stages, success=next(pattern)))
+    outcomes = []
+    for _ in range(6):
+        _, reward, terminated, _, info = env.step(u.joint_positions())
+        outcomes.append((info["is_success"], terminated, reward))
+    env.close()
+    assert outcomes[:5] == [(False, False, pytest.approx(u.num_stages / (u.num_stages + 1)))] * 5
+    assert outcomes[5] == (True, True, 1.0)
