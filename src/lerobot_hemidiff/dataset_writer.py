@@ -14,7 +14,8 @@ commits a journal (``meta/hemidiff_journal.json``, written atomically) listing t
 checks them: if any parquet file lacks its footer or the row counts disagree with ``info.json`` (a run killed
 inside a save), it rolls back to the journal (files it does not list are deleted, the three metadata files
 restored); a complete dataset (e.g. appended by another tool) is kept as it is. Each saved or discarded episode can carry an ``info`` dict (e.g. the seed) kept in the journal, so
-a resumed run can skip what is already done.
+a resumed run can skip what is already done; a saved episode's info is journaled before its save, so a run killed
+between LeRobot's save and the commit still records it.
 
 API: ``DemoWriter(root, repo_id, env)`` (features from the env's observation space, fps from its control rate),
 ``add_frame(obs, action, task)`` (a gym observation and the action taken from it), ``save_episode(info)``,
@@ -145,9 +146,12 @@ class DemoWriter:
         """Write the current episode, make it durable, and record ``info`` with it."""
         if self._dataset is None or not self._dataset.has_pending_frames():
             raise RuntimeError("save_episode() with no frames added since the last save or discard")
+        # Journaled first: a run killed after LeRobot's save completes but before the commit keeps the info.
+        self._journal["pending"] = dict(info or {})
+        self._write_journal()
         self._dataset.save_episode()
         self._close_session()
-        self._journal["saved"].append(dict(info or {}))
+        self._journal["saved"].append(self._journal.pop("pending"))
         self._commit()
 
     def discard_episode(self, info: dict | None = None) -> None:
@@ -206,6 +210,9 @@ class DemoWriter:
         for rel in SNAPSHOT_FILES:
             if (self.root / rel).exists():
                 shutil.copy2(self.root / rel, snapshot / Path(rel).name)
+        self._write_journal()
+
+    def _write_journal(self) -> None:
         tmp = self.root / (JOURNAL + ".tmp")
         tmp.write_text(json.dumps(self._journal, indent=1))
         os.replace(tmp, self.root / JOURNAL)
@@ -225,8 +232,10 @@ class DemoWriter:
             self._journal = json.loads(journal_path.read_text())
             unchanged = self._dataset_files() == self._journal["files"]
             if unchanged and info["total_episodes"] == self._journal["total_episodes"]:
+                self._journal.pop("pending", None)  # a save killed before it wrote anything
                 return
             if not self._readable(info):
+                self._journal.pop("pending", None)
                 self._roll_back()
                 return
         self._adopt(info)
@@ -243,9 +252,13 @@ class DemoWriter:
         return episodes == info["total_episodes"] and frames == info["total_frames"]
 
     def _adopt(self, info: dict) -> None:
-        """Accept a complete dataset written without this journal (another tool, or a crash after the save)."""
-        missing = int(info["total_episodes"]) - len(self._journal["saved"])
-        self._journal["saved"] += [{} for _ in range(max(missing, 0))]
+        """Accept a complete dataset written without this journal: episodes of another tool get an empty info, the
+        last one the journaled info of a save killed after it completed but before its commit."""
+        adopted = [{} for _ in range(max(int(info["total_episodes"]) - len(self._journal["saved"]), 0))]
+        pending = self._journal.pop("pending", None)
+        if adopted and pending is not None:
+            adopted[-1] = pending
+        self._journal["saved"] += adopted
         self._commit()
 
     def _roll_back(self) -> None:
