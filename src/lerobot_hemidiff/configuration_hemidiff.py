@@ -106,7 +106,7 @@ class HemiDiffConfig(PreTrainedConfig):
     # Expert specs; empty = one expert per modality found in the dataset's features (restricted by `modalities`).
     experts: list[ExpertSpec] = field(default_factory=list)
     # Modalities to derive experts for when `experts` is empty; empty = every sensor modality in the dataset
-    # (a state-only dataset gets one `state` expert).
+    # (a state-only dataset gets one `state` expert, logged). A modality the dataset lacks is an error.
     modalities: list[str] = field(default_factory=list)
     # Feature Concat baseline / "w/o modality experts" ablation: ONE expert whose encoder concatenates all modalities.
     feature_concat: bool = False
@@ -351,8 +351,8 @@ class HemiDiffConfig(PreTrainedConfig):
             raise ValueError(f"`modalities` requests {missing}, which the dataset lacks: {self.describe_inputs()}.")
         wanted = self.modalities or self.sensor_modalities()
         if not wanted:
-            logger.warning("HemiDiff: the dataset has no sensor modality (%s): training one `state` expert.",
-                           self.describe_inputs())
+            logger.warning("HemiDiff: no modality requested and the dataset has no sensor modality (observation keys "
+                           "%s): training one `state` expert.", list(self.input_features or {}))
             wanted = ["state"]
         return [ExpertSpec(name=m, modality=m, input_keys=self.modality_keys(m)) for m in wanted]
 
