@@ -33,6 +33,8 @@ DEFAULT_MODALITY_KEYS = {
 
 ROUTER_MODES = ("asymmetric", "global", "uniform", "fixed")
 COORDINATION_MODES = ("time", "proprio")
+RGB_BACKBONES = ("resnet18", "resnet34", "resnet50", "resnet101", "resnet152")
+"""`vision_backbone` values: torchvision ResNets (the spatial-softmax head reads their last feature map)."""
 NOISE_SCHEDULERS = ("DDPM", "DDIM", "DPMSolver")
 PREDICTION_TYPES = ("epsilon", "sample")
 """`prediction_type` values: what every expert's U-Net predicts (the noise, or the clean action chunk)."""
@@ -70,6 +72,27 @@ class ExpertSpec:
     point_hidden_dims: tuple[int, ...] = (64, 128, 256)
     # (tactile) Channels of the small CNN over the finger pads.
     tactile_channels: tuple[int, ...] = (16, 32)
+
+    def value_rules(self) -> list[tuple[str, bool, str]]:
+        """(field, value is allowed, the allowed values in words), as `HemiDiffConfig._value_rules`."""
+        return [
+            ("feature_dim", self.feature_dim >= 1, "an integer >= 1"),
+            ("vision_backbone", self.vision_backbone in RGB_BACKBONES, f"one of {RGB_BACKBONES}"),
+            ("spatial_softmax_num_keypoints", self.spatial_softmax_num_keypoints >= 1, "an integer >= 1"),
+            ("crop_shape", self.crop_shape is None or (len(self.crop_shape) == 2 and min(self.crop_shape) >= 1),
+             "null or [H, W] with H, W >= 1"),
+            ("point_hidden_dims", len(self.point_hidden_dims) >= 1 and min(self.point_hidden_dims) >= 1,
+             "a non-empty list of widths >= 1"),
+            ("tactile_channels", len(self.tactile_channels) >= 1 and min(self.tactile_channels) >= 1,
+             "a non-empty list of channels >= 1"),
+        ]
+
+
+def check_rules(obj, rules: list[tuple[str, bool, str]], owner: str = "") -> None:
+    """Raise a ValueError naming the first rule's field, its value and the allowed values, where a rule fails."""
+    for name, ok, allowed in rules:
+        if not ok:
+            raise ValueError(f"{owner}`{name}` must be {allowed}, got {getattr(obj, name)!r}.")
 
 
 @PreTrainedConfig.register_subclass("hemidiff")
@@ -236,9 +259,7 @@ class HemiDiffConfig(PreTrainedConfig):
 
     def _validate_values(self) -> None:
         """Raise a ValueError naming the first field whose value is out of its allowed set or range."""
-        for name, ok, allowed in self._value_rules():
-            if not ok:
-                raise ValueError(f"`{name}` must be {allowed}, got {getattr(self, name)!r}.")
+        check_rules(self, self._value_rules())
         if self.noise_scheduler_type == "DPMSolver" and self.clip_sample and self.clip_sample_range != 1.0:
             raise ValueError(
                 "`noise_scheduler_type=DPMSolver` clips the sample to [-1, 1] only: `clip_sample_range` must be 1.0 "
@@ -247,6 +268,7 @@ class HemiDiffConfig(PreTrainedConfig):
         for spec in self.experts:
             if spec.modality not in MODALITIES:
                 raise ValueError(f"Expert {spec.name!r}: unknown modality {spec.modality!r}; known: {MODALITIES}.")
+            check_rules(spec, spec.value_rules(), owner=f"Expert {spec.name!r}: ")
         for modality in self.modalities:
             if modality not in MODALITIES:
                 raise ValueError(f"Unknown modality {modality!r} in `modalities`; known: {MODALITIES}.")

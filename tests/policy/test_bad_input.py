@@ -125,3 +125,10 @@ def test_a_key_every_expert_needs_is_an_error_one_some_need_is_masked_and_logged
             del obs["observation.tactile"]
             assert torch.isfinite(two.select_action(obs)).all()
     assert caplog.text.count("expert 'tactile' masked") == 1
+
+
+def test_a_bad_expert_spec_value_names_the_expert_the_field_and_the_allowed_values():
+    with pytest.raises(ValueError, match=r"Expert 'rgb': `vision_backbone` must be one of \('resnet18', .*got 'resnet19'"):
+        tiny_config(experts=[ExpertSpec(name="rgb", modality="rgb", vision_backbone="resnet19")])
+    with pytest.raises(ValueError, match=r"Expert 'tac': `feature_dim` must be an integer >= 1, got 0"):
+        tiny_config(experts=[ExpertSpec(name="tac", modality="tactile", feature_dim=0)])
