@@ -57,8 +57,8 @@ def test_random_sigkills_then_resume_keep_each_saved_episode_once(tmp_path):
     seeds: list = []
     for kill in range(KILLS):
         proc = start(root, log)
-        if kill == 0:  # around the dataset's creation
-            started = wait_for(root.exists, proc)
+        if kill == 0:  # around the dataset's creation (it is created beside the root, then moved in place)
+            started = wait_for(lambda: any(p.name.startswith(root.name) for p in tmp_path.iterdir()), proc)
             delay = rng.uniform(0.0, 0.5)
         elif kill % 2:  # while an episode is being saved: soon after a dataset file changes
             before = files_state(root)

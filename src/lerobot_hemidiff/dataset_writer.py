@@ -170,16 +170,21 @@ class DemoWriter:
 
     # ------------------------------------------------------------------------------------------------ internals
     def _create(self) -> None:
+        """Create the empty dataset beside the root and move it into place, so a kill never leaves a root holding
+        part of a dataset."""
         from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+        staging = self.root.resolve().with_name(self.root.resolve().name + ".creating")
+        shutil.rmtree(staging, ignore_errors=True)
         LeRobotDataset.create(
             self.repo_id,
             self.fps,
             self.features,
-            root=self.root,
+            root=staging,
             robot_type=self.robot_type,
             use_videos=False,
         ).finalize()
+        os.replace(staging, self.root)  # the root is absent or an empty directory here
         self._commit()
 
     def _open_session(self):
