@@ -31,7 +31,7 @@ from lerobot_hemidiff.cli import quickstart
 RESULTS = Path(__file__).parent / "results"
 ROWS = {
     # name: (quickstart evaluation flags, extra lerobot-eval overrides)
-    "DDPM-100 (main job default)": ([], []),
+    "DDPM-100": (["--noise-scheduler", "DDPM", "--inference-steps", "100"], []),
     "DDIM-10, guidance on the last 10 reverse steps (all)": (["--noise-scheduler", "DDIM", "--inference-steps", "10"],
                                                             []),
     "DDIM-10, guidance on the last step": (["--noise-scheduler", "DDIM", "--inference-steps", "10"],
@@ -42,6 +42,8 @@ ROWS = {
                                               ["--policy.coordination_last_k_steps=2"]),
     "DPM-Solver++ 10, guidance on the last step": (["--noise-scheduler", "DPMSolver", "--inference-steps", "10"],
                                                    ["--policy.coordination_last_k_steps=1"]),
+    "DPM-Solver++ 10, unguided": (["--noise-scheduler", "DPMSolver", "--inference-steps", "10"],
+                                  ["--policy.coordination_lambda=0"]),
     "DPM-Solver++ 20, guidance on the last 2 steps": (["--noise-scheduler", "DPMSolver", "--inference-steps", "20"],
                                                       ["--policy.coordination_last_k_steps=2"]),
 }

@@ -61,16 +61,15 @@ def test_default_difficulty_is_the_main_jobs_for_lift_tray_and_easy_elsewhere(tm
     assert demos[demos.index("--difficulty") + 1] == "easy" and value(evaluation, "--env.difficulty") == "easy"
 
 
-def test_the_evaluation_sampler_is_the_checkpoints_unless_asked(tmp_path):
-    _, _, evaluation = commands(tmp_path)
-    assert not any(c.startswith(("--policy.noise_scheduler_type", "--policy.num_inference_steps")) for c in evaluation)
-    _, _, evaluation = commands(tmp_path, "--noise-scheduler", "DPMSolver", "--inference-steps", "10")
-    assert value(evaluation, "--policy.noise_scheduler_type") == "DPMSolver"
-    assert value(evaluation, "--policy.num_inference_steps") == "10"
-
-
-def test_prediction_type_reaches_training_only_when_asked(tmp_path):
-    _, train, _ = commands(tmp_path)
-    assert not any(c.startswith("--policy.prediction_type") for c in train)
-    _, train, _ = commands(tmp_path, "--prediction-type", "sample")
+def test_training_and_evaluation_use_the_same_sampler_and_prediction_type(tmp_path):
+    _, train, evaluation = commands(tmp_path)
+    for cmd in (train, evaluation):
+        assert value(cmd, "--policy.noise_scheduler_type") == "DDIM"
+        assert value(cmd, "--policy.num_inference_steps") == "10"
     assert value(train, "--policy.prediction_type") == "sample"
+    _, train, evaluation = commands(tmp_path, "--noise-scheduler", "DDPM", "--inference-steps", "100",
+                                    "--prediction-type", "epsilon")
+    for cmd in (train, evaluation):
+        assert value(cmd, "--policy.noise_scheduler_type") == "DDPM"
+        assert value(cmd, "--policy.num_inference_steps") == "100"
+    assert value(train, "--policy.prediction_type") == "epsilon"

@@ -46,16 +46,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--steps", type=int, default=3000, help="training steps")
     parser.add_argument("--batch-size", type=int, default=64, help="training batch size")
     parser.add_argument("--down-dims", default="[64,128,256]", help="U-Net channels per stage")
-    parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default=None, help="what the experts' U-Nets "
-                        "predict: the noise (epsilon) or the clean action chunk (sample); default: the policy's")
+    parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default="sample", help="what the experts' "
+                        "U-Nets predict: the noise (epsilon, the policy's default) or the clean action chunk (sample, "
+                        "which few-step DDIM samples well)")
     parser.add_argument("--save-freq", type=int, default=None, help="checkpoint every N steps (default: at the end)")
     parser.add_argument("--num-workers", type=int, default=0, help="data-loader processes; 0 reads in the training "
                         "process, which the fast dataset reader makes cheap, and leaves every core to the update")
     parser.add_argument("--eval-episodes", type=int, default=20, help="evaluation episodes")
-    parser.add_argument("--noise-scheduler", choices=NOISE_SCHEDULERS, default=None, help="evaluate with this "
-                        "sampler (same trained model; default: the checkpoint's, DDPM)")
-    parser.add_argument("--inference-steps", type=int, default=None, help="reverse steps per chunk at evaluation "
-                        "(default: the checkpoint's, all 100)")
+    parser.add_argument("--noise-scheduler", choices=NOISE_SCHEDULERS, default="DDIM", help="sampler stored in the "
+                        "checkpoint and used by the evaluation")
+    parser.add_argument("--inference-steps", type=int, default=10, help="reverse steps (network evaluations) per "
+                        "chunk, stored in the checkpoint and used by the evaluation")
     parser.add_argument("--workdir", type=Path, default=Path("runs/quickstart"), help="where data, checkpoints and "
                         "evaluation results go")
     parser.add_argument("--seed", type=int, default=0, help="seed of demos and training")
@@ -101,8 +102,7 @@ def train_command(args: argparse.Namespace, data: Path, train_dir: Path, modalit
         f"--policy.down_dims={args.down_dims}", f"--policy.modalities=[{','.join(modalities or ['state'])}]",
         f"--steps={args.steps}", f"--batch_size={args.batch_size}", f"--save_freq={args.save_freq or args.steps}",
         "--log_freq=100", f"--num_workers={args.num_workers}", f"--seed={args.seed}", f"--output_dir={train_dir}",
-        "--wandb.enable=false",
-        *([f"--policy.prediction_type={args.prediction_type}"] if args.prediction_type else []),
+        "--wandb.enable=false", f"--policy.prediction_type={args.prediction_type}", *sampler_flags(args),
     ]
 
 
@@ -117,11 +117,12 @@ def eval_command(args: argparse.Namespace, checkpoint: Path, eval_dir: Path, mod
         f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1",
         f"--output_dir={eval_dir}", "--policy.device=cpu", f"--seed={args.seed + 10_000}",
     ]
-    if args.noise_scheduler:
-        cmd.append(f"--policy.noise_scheduler_type={args.noise_scheduler}")
-    if args.inference_steps:
-        cmd.append(f"--policy.num_inference_steps={args.inference_steps}")
-    return cmd
+    return [*cmd, *sampler_flags(args)]
+
+
+def sampler_flags(args: argparse.Namespace) -> list[str]:
+    """The sampler's `--policy.*` flags, the same for training (stored in the checkpoint) and evaluation."""
+    return [f"--policy.noise_scheduler_type={args.noise_scheduler}", f"--policy.num_inference_steps={args.inference_steps}"]
 
 
 def main(argv: list[str] | None = None) -> None:
