@@ -122,6 +122,7 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
     from torch.utils.flop_counter import FlopCounterMode
 
     from lerobot_hemidiff import HemiDiffConfig
+    from lerobot_hemidiff.encoders.rgb import RgbEncoder
 
     def policy_and_batch(root: Path, modalities: list[str]):
         meta = LeRobotDataset("local/x", root=root).meta
@@ -139,6 +140,13 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
         return policy, preprocess(next(iter(loader)))
 
     def step_ms(policy, batch, optimizer, dtype=None) -> float:
+        """Median ms of a training step: fp32, bf16 autocast of the whole forward, or of the RGB encoders only."""
+        rgb = [m for m in policy.modules() if isinstance(m, RgbEncoder)]
+        plain = [m.forward for m in rgb]
+        if dtype == "bf16 rgb":
+            for module, forward in zip(rgb, plain, strict=True):
+                module.forward = lambda images, f=forward: autocast_bf16(f, images).float()
+
         def step():
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=dtype == "bf16"):
                 loss, _ = policy.forward(batch)
@@ -151,7 +159,13 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
             start = time.perf_counter()
             step()
             times.append(time.perf_counter() - start)
+        for module, forward in zip(rgb, plain, strict=True):
+            module.forward = forward
         return 1e3 * sorted(times)[len(times) // 2]
+
+    def autocast_bf16(forward, images):
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return forward(images)
 
     torch.manual_seed(0)
     rows = []
@@ -170,6 +184,9 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
         policy.model.expert_noise = policy.model.ensemble.noise  # the batched (differentiable) ensemble
         row["fp32_batched_ms"] = step_ms(policy, batch, optimizer)
         policy.model.expert_noise = looped
+        row["bf16_rgb_encoder_only_ms"] = step_ms(policy, batch, optimizer, "bf16 rgb")
+        policy.to(memory_format=torch.channels_last)  # the RGB encoder's 2-D convolutions in NHWC
+        row["fp32_channels_last_ms"] = step_ms(policy, batch, optimizer)
         rows.append(row)
     return rows
 
@@ -186,12 +203,9 @@ def matmul_gflops(repeats: int = 20) -> float:
     return 2 * 1024**3 * repeats / (time.perf_counter() - start) / 1e9
 
 
-def provenance(command: str, load_before) -> dict:
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).parent).stdout.strip()
-    return {"command": command, "git_commit": commit,
-            "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU",
-            "load_average_before": load_before, "load_average_after": os.getloadavg()}
+def git_commit() -> str:
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                          cwd=Path(__file__).parent).stdout.strip()
 
 
 def markdown(result: dict) -> str:
@@ -215,13 +229,14 @@ def markdown(result: dict) -> str:
     lines += [
         "", f"Update step alone (forward + backward + AdamW, batch {result['batch_size']}, real batch, median of "
         f"{result['repeats']}); floor = FLOPs / {result['matmul_gflops']:.0f} GFLOP/s (fp32 1024^2 matmul here):", "",
-        "| policy | GFLOP/step | floor ms | fp32 looped ms | fp32 batched experts ms | bf16 autocast ms |",
-        "|---|---|---|---|---|---|",
+        "| policy | GFLOP/step | floor ms | fp32 looped ms | fp32 batched experts ms | bf16 autocast ms | bf16 RGB "
+        "encoder only ms | fp32 channels-last ms |", "|---|---|---|---|---|---|---|---|",
     ]
     for r in result["updates"]:
         lines.append(
             f"| {r['policy']} | {r['gflop_per_step']:.1f} | {1e3 * r['gflop_per_step'] / result['matmul_gflops']:.0f}"
-            f" | {r['fp32_loop_ms']:.0f} | {r['fp32_batched_ms']:.0f} | {r['bf16_loop_ms']:.0f} |"
+            f" | {r['fp32_loop_ms']:.0f} | {r['fp32_batched_ms']:.0f} | {r['bf16_loop_ms']:.0f} | "
+            f"{r['bf16_rgb_encoder_only_ms']:.0f} | {r['fp32_channels_last_ms']:.0f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -238,7 +253,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--only", default="", help="regex: run only the lerobot-train runs whose name matches")
     parser.add_argument("--out", type=Path, default=RESULTS / "training_speed")
     args = parser.parse_args(argv)
-    load_before = os.getloadavg()
+    load_before, commit = os.getloadavg(), git_commit()
     work = args.workdir.resolve()
     roots = {}
     for name, flags in DATASETS.items():
@@ -256,7 +271,8 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(os.cpu_count() or 1)
     result = {
-        **provenance("python benchmarks/training_speed.py " + " ".join(argv or sys.argv[1:]), load_before),
+        "command": "python benchmarks/training_speed.py " + " ".join(argv or sys.argv[1:]), "git_commit": commit,
+        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU", "load_average_before": load_before,
         "batch_size": args.batch_size, "steps": args.steps, "log_freq": args.log_freq, "repeats": args.repeats,
         "matmul_gflops": matmul_gflops(), "runs": runs, "updates": update_costs(roots, args.batch_size, args.repeats),
     }
