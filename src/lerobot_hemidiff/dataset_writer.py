@@ -8,8 +8,7 @@ row of ``meta/episodes`` (flushed every 10 episodes or on close), and rewrites `
 
 This writer therefore runs one LeRobot write session per episode: the dataset is created empty
 (``LeRobotDataset.create``, images stored as PNG, no videos; beside the root, then moved into place) when the writer
-first opens a new root, each
-episode's first ``add_frame`` opens a session with ``LeRobotDataset.resume``, ``save_episode`` saves and ``finalize()``s it (so every saved episode is complete on disk), and then
+first opens a new root, each episode's first ``add_frame`` opens a session with ``LeRobotDataset.resume``, ``save_episode`` saves and ``finalize()``s it (so every saved episode is complete on disk), and then
 commits a journal (``meta/hemidiff_journal.json``, written atomically) listing the dataset's files and a copy of
 ``info.json``, ``stats.json`` and ``tasks.parquet``. Opening an existing root whose files differ from its journal
 checks them: if any parquet file lacks its footer or the row counts disagree with ``info.json`` (a run killed
