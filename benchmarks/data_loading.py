@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -28,6 +27,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from provenance import MACHINE, git_commit
 
 from lerobot_hemidiff.cli.quickstart import TABLE_FREE_BOX
 
@@ -89,12 +90,11 @@ def main() -> None:
                          "s_per_batch_64": 64 * stock / 1e3, "fast_ms_per_sample": fast,
                          "fast_s_per_batch_64": 64 * fast / 1e3})
             print(json.dumps(rows[-1]), flush=True)
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).parent).stdout.strip()
+    commit = git_commit()
     result = {
         "command": "python benchmarks/data_loading.py " + " ".join(sys.argv[1:]),
         "git_commit": commit,
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU",
+        "machine": MACHINE,
         "load_average": os.getloadavg(),
         "rows": rows,
     }

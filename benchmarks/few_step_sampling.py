@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -25,6 +24,8 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+from provenance import MACHINE, git_commit, write_results
 
 from lerobot_hemidiff.cli import quickstart
 
@@ -93,8 +94,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="results path without suffix (default: results/few_step_sampling_<prediction type>)")
     args = parser.parse_args(argv)
     load_before = os.getloadavg()
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                            cwd=Path(__file__).parent).stdout.strip()
+    commit = git_commit()
     checkpoint = args.workdir / "train" / "checkpoints" / "last" / "pretrained_model"
     prediction_type = json.loads((checkpoint / "config.json").read_text())["prediction_type"]
     args.out = args.out or RESULTS / f"few_step_sampling_{prediction_type}"
@@ -104,14 +104,10 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps({k: rows[-1][k] for k in ("name", "successes", "episodes", "wall_s")}), flush=True)
     result = {
         "command": "python benchmarks/few_step_sampling.py " + " ".join(argv or sys.argv[1:]), "git_commit": commit,
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU",
-        "load_average_before": load_before, "load_average_after": os.getloadavg(),
+        "machine": MACHINE, "load_average_before": load_before, "load_average_after": os.getloadavg(),
         "checkpoint": str(checkpoint), "prediction_type": prediction_type, "rows": rows,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
-    args.out.with_suffix(".md").write_text(markdown(result))
-    print(markdown(result))
+    write_results(args.out, result, markdown)
 
 
 if __name__ == "__main__":

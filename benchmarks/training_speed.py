@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import re
 import subprocess
 import sys
@@ -33,6 +32,8 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
+
+from provenance import MACHINE, git_commit, write_results
 
 from lerobot_hemidiff.cli.quickstart import MAIN_JOB_DIFFICULTY, TABLE_FREE_BOX
 
@@ -203,11 +204,6 @@ def matmul_gflops(repeats: int = 20) -> float:
     return 2 * 1024**3 * repeats / (time.perf_counter() - start) / 1e9
 
 
-def git_commit() -> str:
-    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                          cwd=Path(__file__).parent).stdout.strip()
-
-
 def markdown(result: dict) -> str:
     lines = [
         "# Training speed: LeRobot diffusion and HemiDiff, stock vs fast dataset reader", "",
@@ -272,15 +268,12 @@ def main(argv: list[str] | None = None) -> None:
     torch.set_num_threads(os.cpu_count() or 1)
     result = {
         "command": "python benchmarks/training_speed.py " + " ".join(argv or sys.argv[1:]), "git_commit": commit,
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU", "load_average_before": load_before,
+        "machine": MACHINE, "load_average_before": load_before,
         "batch_size": args.batch_size, "steps": args.steps, "log_freq": args.log_freq, "repeats": args.repeats,
         "matmul_gflops": matmul_gflops(), "runs": runs, "updates": update_costs(roots, args.batch_size, args.repeats),
     }
     result |= {"load_average_after": os.getloadavg()}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
-    args.out.with_suffix(".md").write_text(markdown(result))
-    print(markdown(result))
+    write_results(args.out, result, markdown)
 
 
 if __name__ == "__main__":
