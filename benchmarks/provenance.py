@@ -14,7 +14,7 @@ MACHINE = f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU"
 
 def git_commit() -> str:
     """The short commit of the checkout the benchmark runs from."""
-    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False,
                           cwd=Path(__file__).parent).stdout.strip()
 
 

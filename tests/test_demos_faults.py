@@ -9,10 +9,9 @@ import sys
 import time
 from pathlib import Path
 
+import gym_bimanual  # noqa: F401
 import gymnasium as gym
 import pytest
-
-import gym_bimanual  # noqa: F401
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_hemidiff.dataset_writer import DemoWriter
@@ -62,7 +61,7 @@ def test_random_sigkills_then_resume_keep_each_saved_episode_once(tmp_path):
             delay = rng.uniform(0.0, 0.5)
         elif kill % 2:  # while an episode is being saved: soon after a dataset file changes
             before = files_state(root)
-            started = wait_for(lambda: files_state(root) != before, proc)
+            started = wait_for(lambda b=before: files_state(root) != b, proc)
             delay = rng.uniform(0.0, 0.1)
         else:  # anywhere while episodes are recorded and saved
             started = wait_for(lambda: "demos" in log.read_text(), proc)

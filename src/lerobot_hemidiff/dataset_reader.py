@@ -30,8 +30,8 @@ from importlib.metadata import version
 
 import datasets
 import numpy as np
-import pyarrow as pa
 import psutil
+import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 from lerobot.configs import DEPTH_METER_UNIT
