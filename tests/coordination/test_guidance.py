@@ -157,8 +157,8 @@ def test_bad_guidance_settings_are_named(robot_kinematics, demonstrations):
         guidance.chunk_guide(_scheduler(), HORIZON)
     with pytest.raises(ValueError, match="needs the current proprioception"):
         _guidance(robot_kinematics, demonstrations, mode="proprio").chunk_guide(_scheduler(), HORIZON)
-    with pytest.raises(ValueError, match="epsilon prediction"):
-        guidance.chunk_guide(_scheduler(prediction_type="sample"), HORIZON, current_step=torch.zeros(1))
+    with pytest.raises(ValueError, match="epsilon or sample prediction; the scheduler predicts 'v_prediction'"):
+        guidance.chunk_guide(_scheduler(prediction_type="v_prediction"), HORIZON, current_step=torch.zeros(1))
     for kwargs, message in (
         ({"mode": "phase"}, "coordination_mode must be one of"),
         ({"coordination_lambda": -1.0}, "coordination_lambda must be >= 0"),
