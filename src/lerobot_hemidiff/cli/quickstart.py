@@ -47,8 +47,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--batch-size", type=int, default=64, help="training batch size")
     parser.add_argument("--down-dims", default="[64,128,256]", help="U-Net channels per stage")
     parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default="sample", help="what the experts' "
-                        "U-Nets predict: the noise (epsilon, the policy's default) or the clean action chunk (sample, "
-                        "which few-step DDIM samples well)")
+                        "U-Nets predict: the noise (epsilon, the policy's default) or the clean action chunk (sample)")
     parser.add_argument("--save-freq", type=int, default=None, help="checkpoint every N steps (default: at the end)")
     parser.add_argument("--num-workers", type=int, default=0, help="data-loader processes; 0 reads in the training "
                         "process, which the fast dataset reader makes cheap, and leaves every core to the update")
