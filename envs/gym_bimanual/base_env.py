@@ -101,12 +101,14 @@ class BimanualEnv(gym.Env):
         difficulty: str | dict = "easy",
         perturbations: dict | None = None,
         render_mode: str | None = "rgb_array",
+        environment_state: bool = False,
     ):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be 'rgb_array' or None, got {render_mode!r}")
         if control_hz <= 0:
             raise ValueError(f"control_hz must be positive, got {control_hz}")
         self.render_mode = render_mode
+        self.environment_state = environment_state
         self.difficulty = resolve_difficulty(self.difficulty_presets, difficulty)
         self.control_hz = float(control_hz)
         self.modalities = tuple(modalities)
@@ -151,6 +153,8 @@ class BimanualEnv(gym.Env):
         self._joint_low, self._joint_high = low, high  # float64: clipping to the float32 bounds could overshoot
         self.action_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         spaces = {"agent_pos": gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)}
+        if environment_state:
+            spaces["environment_state"] = spaces["agent_pos"]
         if self.sensors is not None:
             spaces.update(self.sensors.observation_space())
         self.observation_space = gym.spaces.Dict(spaces)
@@ -268,6 +272,8 @@ class BimanualEnv(gym.Env):
             obs.update(self.sensors.observe(self.model, self.data, excluded_pixels=excluded))
         if self._perturbations is not None:
             obs = self._perturbations.on_observation(obs)
+        if self.environment_state:
+            obs["environment_state"] = obs["agent_pos"].copy()
         return obs
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -33,29 +33,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE, OBS_STR
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE, OBS_STR
 
-from lerobot_hemidiff.env_config import EXTRA_OBSERVATIONS
+from gym_bimanual.constants import STATE_NAMES
 
 JOURNAL = "meta/hemidiff_journal.json"
 """Journal path inside the dataset root."""
 SNAPSHOT_DIR = "meta/hemidiff_last_good"
 """Copies of the metadata files as of the last committed episode."""
 SNAPSHOT_FILES = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
-JOINT_NAMES = [
-    f"{arm}_{joint}"
-    for arm in ("left", "right")
-    for joint in (
-        "waist",
-        "shoulder",
-        "elbow",
-        "forearm_roll",
-        "wrist_angle",
-        "wrist_rotate",
-        "gripper",
-    )
-]
+JOINT_NAMES = list(STATE_NAMES)
 """Names of the 14 state / action dimensions (ALOHA layout)."""
+NOT_SENSOR_KEYS = ("agent_pos", "environment_state", "pixels")
+"""Observation keys with their own dataset names; every other key ``k`` (a sensor modality) is ``observation.k``."""
 
 
 def features_for(observation_space) -> dict[str, dict]:
@@ -66,6 +56,8 @@ def features_for(observation_space) -> dict[str, dict]:
     dim = spaces["agent_pos"].shape[0]
     names = JOINT_NAMES if dim == len(JOINT_NAMES) else None
     features = {OBS_STATE: {"dtype": "float32", "shape": (dim,), "names": names}}
+    if "environment_state" in spaces:
+        features[OBS_ENV_STATE] = {"dtype": "float32", "shape": spaces["environment_state"].shape, "names": names}
     pixels = spaces["pixels"].spaces if "pixels" in spaces else {}
     for cam, space in pixels.items():
         features[f"{OBS_IMAGES}.{cam}"] = {
@@ -73,8 +65,8 @@ def features_for(observation_space) -> dict[str, dict]:
             "shape": space.shape,
             "names": ["height", "width", "channel"],
         }
-    for key in EXTRA_OBSERVATIONS:
-        if key in spaces:
+    for key in spaces:
+        if key not in NOT_SENSOR_KEYS:
             features[f"{OBS_STR}.{key}"] = {
                 "dtype": "float32",
                 "shape": spaces[key].shape,
@@ -87,10 +79,12 @@ def features_for(observation_space) -> dict[str, dict]:
 def frame_from(obs: dict, action: np.ndarray, task: str) -> dict[str, Any]:
     """One LeRobot frame (dataset keys) from a gym observation and the action taken from it."""
     frame: dict[str, Any] = {OBS_STATE: np.asarray(obs["agent_pos"], dtype=np.float32)}
+    if "environment_state" in obs:
+        frame[OBS_ENV_STATE] = np.asarray(obs["environment_state"], dtype=np.float32)
     for cam, image in obs.get("pixels", {}).items():
         frame[f"{OBS_IMAGES}.{cam}"] = image
-    for key in EXTRA_OBSERVATIONS:
-        if key in obs:
+    for key in obs:
+        if key not in NOT_SENSOR_KEYS:
             frame[f"{OBS_STR}.{key}"] = np.asarray(obs[key], dtype=np.float32)
     frame[ACTION] = np.asarray(action, dtype=np.float32)
     frame["task"] = task

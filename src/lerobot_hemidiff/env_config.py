@@ -7,8 +7,9 @@ observation to exactly the dataset keys of ``docs/interfaces.md``: ``pixels[<cam
 ``semantic`` -> ``observation.<key>`` (passed through as float tensors). ``features`` / ``features_map`` declare
 the same mapping for ``make_policy(env_cfg=...)``.
 
-The environment package is imported only when the config is built (``__post_init__`` reads the sensor sizes) or
-the environment is made, never when the policy plugin is imported.
+The features are the environment's: ``__post_init__`` reads the shapes from the sensor suite's observation space
+(``gym_bimanual.sensors.observation_space``, no model built) and the defaults from ``gym_bimanual.constants``. Only
+that constants module (plain Python) is imported with the plugin; the sensor suite when the config is built.
 """
 
 from __future__ import annotations
@@ -18,12 +19,16 @@ from typing import Any
 
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE, OBS_STR
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE, OBS_STR
 
-ACTION_DIM = 14
-"""ALOHA layout: 6 joints + gripper per arm."""
-EXTRA_OBSERVATIONS = ("pointcloud", "tactile", "semantic")
-"""Non-image modalities, each observed under its own name and fed to the policy as ``observation.<name>``."""
+from gym_bimanual import constants
+from gym_bimanual.constants import ACTION_DIM
+
+
+def _all_modalities() -> list[str]:
+    from gym_bimanual.sensors import MODALITIES
+
+    return list(MODALITIES)
 
 
 @EnvConfig.register_subclass("bimanual")
@@ -37,13 +42,13 @@ class BimanualEnvConfig(EnvConfig):
     """Control rate (Hz); also the environment's ``control_hz``."""
     episode_length: int | None = None
     """Step limit per episode; ``None``: the task's registered ``max_episode_steps``."""
-    cameras: list[str] = field(default_factory=lambda: ["top", "left_wrist", "right_wrist"])
+    cameras: list[str] = field(default_factory=lambda: list(constants.CAMERAS))
     """Cameras rendered (images and point-cloud views)."""
-    image_size: tuple[int, int] = (96, 128)
+    image_size: tuple[int, int] = constants.IMAGE_SIZE
     """Image (height, width) in pixels."""
-    modalities: list[str] = field(default_factory=lambda: ["rgb", "pointcloud", "tactile", "semantic"])
-    """Observed modalities (the robot state is always observed)."""
-    num_points: int = 512
+    modalities: list[str] = field(default_factory=_all_modalities)
+    """Observed modalities (the robot state is always observed); default: every modality of the sensor suite."""
+    num_points: int = constants.NUM_POINTS
     """Points per point cloud / semantic cloud."""
     workspace_box: list[list[float]] | None = None
     """World-frame point-cloud crop box ``[[x0, y0, z0], [x1, y1, z1]]`` (m), as the demonstrations were recorded
@@ -54,37 +59,42 @@ class BimanualEnvConfig(EnvConfig):
     """Test-time perturbations (``gym_bimanual.perturbations``), e.g. ``{"tactile_failure": {"arm": "left"}}``."""
     render_mode: str = "rgb_array"
     """Gymnasium render mode (videos of evaluation episodes)."""
+    environment_state: bool = False
+    """Also observe ``observation.environment_state``, a copy of the robot state: what LeRobot's ``diffusion`` needs
+    to run on the state alone (the blind baseline; the dataset needs it too: ``hemidiff-demos --environment-state``)."""
     features: dict[str, PolicyFeature] = field(default_factory=dict)
     features_map: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
-        from gym_bimanual.sensors import MODALITIES
-        from gym_bimanual.sensors.semantic import SEMANTIC_CHANNELS
-        from gym_bimanual.sensors.tactile import RESOLUTION
+        from gym_bimanual.sensors import MODALITIES, SensorConfig, observation_space
 
         unknown = [m for m in self.modalities if m not in MODALITIES]
         if unknown:
             raise ValueError(f"unknown modalities {unknown}; choose from {list(MODALITIES)}")
         if self.fps <= 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
-        height, width = self.image_size
-        shapes = {
-            "pointcloud": (self.num_points, 6),
-            "tactile": (RESOLUTION, RESOLUTION, 4),
-            "semantic": (self.num_points, 3 + SEMANTIC_CHANNELS),
-        }
+        sensor_config = SensorConfig(
+            cameras=tuple(self.cameras),
+            image_size=tuple(self.image_size),
+            modalities=tuple(self.modalities),
+            num_points=self.num_points,
+            **({"workspace_box": self.workspace_box} if self.workspace_box is not None else {}),
+        )
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(ACTION_DIM,)),
         }
         self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
-        if "rgb" in self.modalities:
-            for cam in self.cameras:
-                self.features[f"pixels/{cam}"] = PolicyFeature(type=FeatureType.VISUAL, shape=(height, width, 3))
-                self.features_map[f"pixels/{cam}"] = f"{OBS_IMAGES}.{cam}"
-        for name in EXTRA_OBSERVATIONS:
-            if name in self.modalities:
-                self.features[name] = PolicyFeature(type=FeatureType.STATE, shape=shapes[name])
+        if self.environment_state:
+            self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(ACTION_DIM,))
+            self.features_map["environment_state"] = OBS_ENV_STATE
+        for name, space in observation_space(sensor_config).items():
+            if name == "pixels":  # one image per camera
+                for cam, image in space.spaces.items():
+                    self.features[f"pixels/{cam}"] = PolicyFeature(type=FeatureType.VISUAL, shape=image.shape)
+                    self.features_map[f"pixels/{cam}"] = f"{OBS_IMAGES}.{cam}"
+            else:
+                self.features[name] = PolicyFeature(type=FeatureType.STATE, shape=space.shape)
                 self.features_map[name] = f"{OBS_STR}.{name}"
 
     @property
@@ -98,6 +108,7 @@ class BimanualEnvConfig(EnvConfig):
             "difficulty": self.difficulty,
             "perturbations": self.perturbations,
             "render_mode": self.render_mode,
+            "environment_state": self.environment_state,
         }
         if self.workspace_box is not None:
             kwargs["workspace_box"] = tuple(tuple(corner) for corner in self.workspace_box)

@@ -55,6 +55,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--fps", type=float, default=10.0, help="control rate (Hz)")
     p.add_argument(
+        "--environment-state",
+        action="store_true",
+        help="also record observation.environment_state, a copy of the robot state (the input LeRobot's diffusion "
+        "needs to train on the state alone)",
+    )
+    p.add_argument(
         "--difficulty",
         default="easy",
         help="easy, medium, hard, or a JSON dict of difficulty fields",
@@ -94,6 +100,7 @@ def make_env(args: argparse.Namespace):
         image_size=tuple(args.image_size),
         num_points=args.num_points,
         control_hz=args.fps,
+        environment_state=args.environment_state,
         **({"workspace_box": (tuple(args.workspace_box[:3]), tuple(args.workspace_box[3:]))} if args.workspace_box else {}),
         difficulty=difficulty,
     )
