@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import time
 from collections import deque
 
 import torch
@@ -50,6 +51,9 @@ class HemiDiffModel(nn.Module):
         self.register_buffer("arm_masks", arm_masks(config.left_arm_dims, config.right_arm_dims, config.action_dim))
         # Batched evaluation of all U-Nets (a plain attribute: no parameters of its own, not in the state dict).
         self.ensemble = ExpertEnsemble(self.experts)
+        # expert_noise through the batched ensemble instead of the loop (same values, differentiable); off: in
+        # training it measured no faster (docs/performance.md); benchmarks switch it on to time both.
+        self.batch_experts = False
 
     def encode(self, batch: dict[str, Tensor]) -> tuple[list[Tensor], Tensor]:
         """Conditioning vectors of every expert and their availability (B, N) bool."""
@@ -61,8 +65,10 @@ class HemiDiffModel(nn.Module):
         return conds, available
 
     def expert_noise(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor]) -> Tensor:
-        """Every expert's noise prediction, stacked (N, B, T, A), one expert after another (the training path:
-        batching measured no faster there, see docs/performance.md)."""
+        """Every expert's noise prediction, stacked (N, B, T, A): one expert after another (the training path:
+        batching measured no faster there, see docs/performance.md), or batched when `batch_experts` is set."""
+        if self.batch_experts:
+            return self.ensemble.noise(noisy, timesteps, conds)
         return self.ensemble.loop(noisy, timesteps, conds)
 
     def composed_noise(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor], weights: tuple[Tensor, Tensor]):
@@ -165,6 +171,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
         comes from a generator seeded with 0 unless one is given). A modality missing from the batch or non-finite
         is masked (weight 0, others renormalised).
         """
+        began = time.perf_counter()
         self._check_state(batch)
         model = self.ema_model if self.ema_model is not None else self.model
         state = batch[OBS_STATE]
@@ -202,6 +209,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
         if isinstance(guide, ChunkGuide) and guide.history:
             self.last_info["coordination_energy_first_step"] = guide.history[0].energy.detach().cpu()
             self.last_info["coordination_energy_final"] = guide.energy(actions).detach().cpu()
+        self.last_info["chunk_seconds"] = time.perf_counter() - began  # a new dict per chunk (benchmarks/rollout.py)
         start = self.config.n_obs_steps - 1
         return actions[:, start : start + self.config.n_action_steps]
 
