@@ -37,7 +37,9 @@ def test_default_features_follow_the_interface_table():
 
 
 def test_importing_the_bridge_does_not_import_the_envs():
-    code = "import sys, lerobot_hemidiff.env_config; print(sorted(m for m in ('gym_bimanual', 'mujoco') if m in sys.modules))"
+    # only gym_bimanual.constants (plain Python) comes with the plugin; MuJoCo, the envs and sensors do not
+    heavy = "('mujoco', 'gym_bimanual.base_env', 'gym_bimanual.sensors', 'gym_bimanual.robot')"
+    code = f"import sys, lerobot_hemidiff; print(sorted(m for m in {heavy} if m in sys.modules))"
     result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     assert result.stdout.strip() == "[]"
 
@@ -200,3 +202,29 @@ def test_lerobot_eval_runs_an_episode_of_each_task(tmp_path):
     assert (result.stderr + result.stdout).count("End of eval") == len(TASKS)
     for task in TASKS:
         assert (tmp_path / task / "videos" / "bimanual_0" / "eval_episode_0.mp4").exists(), task
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"modalities": ["rgb", "pointcloud", "tactile", "semantic"], "cameras": ["top"], "image_size": (32, 40)},
+        {"modalities": ["pointcloud", "tactile"], "cameras": ["left_wrist", "right_wrist"], "num_points": 64},
+    ],
+)
+def test_features_are_the_environments_observation_space(kwargs):
+    import gymnasium as gym
+
+    cfg = BimanualEnvConfig(**kwargs)
+    env = gym.make(cfg.gym_id, **cfg.gym_kwargs)
+    try:
+        spaces = env.observation_space
+        shapes = {
+            key: (spaces["pixels"][key.split("/")[1]] if key.startswith("pixels/") else spaces[key]).shape
+            for key in cfg.features
+            if key != "action"
+        }
+        assert {k: tuple(f.shape) for k, f in cfg.features.items() if k != "action"} == shapes
+        assert set(shapes) == {f"pixels/{c}" for c in spaces.get("pixels", {})} | (set(spaces) - {"pixels"})
+        assert cfg.features["action"].shape == env.action_space.shape
+    finally:
+        env.close()

@@ -27,21 +27,19 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from gym_bimanual import robot
+from gym_bimanual import constants, robot
+from gym_bimanual.constants import WORKSPACE_BOX
 from gym_bimanual.perturbations import Perturbations
 
 try:  # the sensors package is optional: state-only environments work without it
-    from gym_bimanual.sensors import SensorConfig, SensorSuite
+    from gym_bimanual.sensors import MODALITIES, SensorConfig, SensorSuite
 except ImportError as _sensor_import_error:  # pragma: no cover - depends on the checkout
     SensorConfig = SensorSuite = None
+    MODALITIES = ()
     _SENSOR_IMPORT_ERROR = _sensor_import_error
 else:
     _SENSOR_IMPORT_ERROR = None
 
-DEFAULT_CAMERAS = ("top", "left_wrist", "right_wrist")
-DEFAULT_MODALITIES = ("rgb", "pointcloud", "tactile", "semantic")
-WORKSPACE_BOX = ((-0.45, -0.35, -0.01), (0.45, 0.35, 0.6))
-"""World-frame box (min xyz, max xyz) in metres that point clouds are cropped to."""
 FALL_HEIGHT = -0.1
 """An object whose centre drops below this height (m) has fallen off the table: the episode fails."""
 SETTLE_STEPS = 100
@@ -92,12 +90,12 @@ class BimanualEnv(gym.Env):
 
     def __init__(
         self,
-        cameras: tuple[str, ...] = DEFAULT_CAMERAS,
-        image_size: tuple[int, int] = (96, 128),
-        modalities: tuple[str, ...] = DEFAULT_MODALITIES,
-        num_points: int = 512,
+        cameras: tuple[str, ...] = constants.CAMERAS,
+        image_size: tuple[int, int] = constants.IMAGE_SIZE,
+        modalities: tuple[str, ...] = MODALITIES,
+        num_points: int = constants.NUM_POINTS,
         workspace_box: tuple[tuple[float, float, float], tuple[float, float, float]] = WORKSPACE_BOX,
-        control_hz: float = 10.0,
+        control_hz: float = constants.CONTROL_HZ,
         difficulty: str | dict = "easy",
         perturbations: dict | None = None,
         render_mode: str | None = "rgb_array",
@@ -222,6 +220,13 @@ class BimanualEnv(gym.Env):
         T[:3, :3] = self.data.site_xmat[self._tcp_sites[arm]].reshape(3, 3)
         T[:3, 3] = self.data.site_xpos[self._tcp_sites[arm]]
         return T
+
+    def camera_geometry(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Per observed camera at the current state: OpenCV intrinsics K (3, 3) at ``image_size`` and the
+        world-from-camera pose (4, 4) in OpenCV axes (what lifts a pixel of ``pixels`` / ``depth`` to the world)."""
+        if self.sensors is None:
+            raise ValueError("camera_geometry() needs a camera modality; this environment observes the state only")
+        return self.sensors.camera_geometry(self.data)
 
     @staticmethod
     def robot_mjcf() -> str:

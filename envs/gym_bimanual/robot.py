@@ -26,13 +26,20 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from gym_bimanual.constants import (  # noqa: F401  (the action layout, also read as robot.<name>)
+    ACTION_DIM,
+    ARM_INDICES,
+    ARM_JOINT_NAMES,
+    ARMS,
+    GRIPPER_INDICES,
+)
+
 # robosuite_models' __init__ imports robosuite (not installed): locate the package without importing it.
 ASSETS_DIR = os.path.join(importlib.util.find_spec("robosuite_models").submodule_search_locations[0], "assets")
 ARM_XML = os.path.join(ASSETS_DIR, "robots", "vx300s", "robot.xml")
 GRIPPER_XML = os.path.join(ASSETS_DIR, "grippers", "aloha_gripper.xml")
 
-ARMS = ("left", "right")
-JOINT_NAMES = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
+JOINT_NAMES = ARM_JOINT_NAMES
 ARM_JOINTS = {arm: tuple(f"{arm}/{j}" for j in JOINT_NAMES) for arm in ARMS}
 """Full joint names per arm, in action order."""
 FINGER_JOINTS = {arm: (f"{arm}/left_finger", f"{arm}/right_finger") for arm in ARMS}
@@ -71,10 +78,6 @@ FINGER_CTRL_RANGE = (0.002, 0.037)
 """Finger slide position (m) for gripper 0 (closed) and 1 (open)."""
 HOME_QPOS = np.array([0.0, -0.96, 1.16, 0.0, 0.5, 0.0, 1.0] * 2)
 """A neutral 14-D pose (arms raised, grippers open) used to reset the robot."""
-
-ACTION_DIM = 14
-GRIPPER_INDICES = (6, 13)
-ARM_INDICES = {"left": slice(0, 6), "right": slice(7, 13)}
 
 
 @dataclass(frozen=True)

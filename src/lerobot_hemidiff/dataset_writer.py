@@ -19,7 +19,7 @@ between LeRobot's save and the commit still records it.
 
 API: ``DemoWriter(root, repo_id, env)`` (features from the env's observation space, fps from its control rate),
 ``add_frame(obs, action, task)`` (a gym observation and the action taken from it), ``save_episode(info)``,
-``discard_episode(info)``, ``finalize()``; ``num_episodes``, ``saved_info``, ``discarded_info``. The key mapping of
+``discard_episode(info)``, ``add_file(rel, write)``, ``finalize()``; ``num_episodes``, ``saved_info``, ``discarded_info``. The key mapping of
 ``docs/interfaces.md`` is in ``features_for(observation_space)`` and ``frame_from(obs, action, task)``. Nothing is
 ever pushed to the Hub.
 """
@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -45,7 +46,8 @@ SNAPSHOT_FILES = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
 JOINT_NAMES = list(STATE_NAMES)
 """Names of the 14 state / action dimensions (ALOHA layout)."""
 NOT_SENSOR_KEYS = ("agent_pos", "environment_state", "pixels")
-"""Observation keys with their own dataset names; every other key ``k`` (a sensor modality) is ``observation.k``."""
+"""Observation keys with their own dataset names; every other array key ``k`` (a sensor modality) is stored as
+``observation.k`` (per-camera dicts other than ``pixels`` are not stored)."""
 
 
 def features_for(observation_space) -> dict[str, dict]:
@@ -65,8 +67,8 @@ def features_for(observation_space) -> dict[str, dict]:
             "shape": space.shape,
             "names": ["height", "width", "channel"],
         }
-    for key in spaces:
-        if key not in NOT_SENSOR_KEYS:
+    for key, space in spaces.items():
+        if key not in NOT_SENSOR_KEYS and space.shape is not None:
             features[f"{OBS_STR}.{key}"] = {
                 "dtype": "float32",
                 "shape": spaces[key].shape,
@@ -83,8 +85,8 @@ def frame_from(obs: dict, action: np.ndarray, task: str) -> dict[str, Any]:
         frame[OBS_ENV_STATE] = np.asarray(obs["environment_state"], dtype=np.float32)
     for cam, image in obs.get("pixels", {}).items():
         frame[f"{OBS_IMAGES}.{cam}"] = image
-    for key in obs:
-        if key not in NOT_SENSOR_KEYS:
+    for key, value in obs.items():
+        if key not in NOT_SENSOR_KEYS and not isinstance(value, dict):
             frame[f"{OBS_STR}.{key}"] = np.asarray(obs[key], dtype=np.float32)
     frame[ACTION] = np.asarray(action, dtype=np.float32)
     frame["task"] = task
@@ -154,6 +156,12 @@ class DemoWriter:
             self._dataset.clear_episode_buffer()
             self._close_session()
         self._journal["discarded"].append(dict(info or {}))
+        self._commit()
+
+    def add_file(self, rel: str, write: Callable[[Path], None]) -> None:
+        """Add a file of the dataset's own at ``rel`` inside the root (``write(path)`` writes it; e.g. the DINO
+        projection ``meta/dino_projection.safetensors``) and commit it, so a later roll-back keeps it."""
+        write(self.root / rel)
         self._commit()
 
     def finalize(self) -> None:

@@ -23,10 +23,30 @@ FPS_CANDIDATES_PER_POINT = 8
 """Candidates kept per output point before farthest-point sampling (a speed / coverage trade-off)."""
 
 
+OPENGL_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
+"""Axis flip between MuJoCo's camera frame (looking along -z, +y up) and OpenCV's (along +z, +y down)."""
+
+
+def camera_intrinsics(model: mujoco.MjModel, cam_id: int, image_size: tuple[int, int]) -> np.ndarray:
+    """OpenCV pinhole matrix K (3, 3) of camera ``cam_id`` at ``image_size`` (H, W): square pixels, focal from
+    ``fovy``, principal point at the image centre, pixel (u, v) centred at integer coordinates (as RealSense's)."""
+    height, width = image_size
+    focal = 0.5 * height / np.tan(np.deg2rad(model.cam_fovy[cam_id]) / 2)
+    return np.array([[focal, 0.0, width / 2 - 0.5], [0.0, focal, height / 2 - 0.5], [0.0, 0.0, 1.0]])
+
+
+def camera_extrinsics(data: mujoco.MjData, cam_id: int) -> np.ndarray:
+    """World-from-camera pose (4, 4) of camera ``cam_id`` in OpenCV axes (x right, y down, z forward)."""
+    pose = np.eye(4)
+    pose[:3, :3] = data.cam_xmat[cam_id].reshape(3, 3) @ OPENGL_TO_OPENCV
+    pose[:3, 3] = data.cam_xpos[cam_id]
+    return pose
+
+
 def camera_points(model: mujoco.MjModel, data: mujoco.MjData, cam_id: int, depth: np.ndarray) -> np.ndarray:
     """World-frame xyz (H*W, 3) of every pixel of a depth image from camera ``cam_id`` (row-major order)."""
     height, width = depth.shape
-    focal = 0.5 * height / np.tan(np.deg2rad(model.cam_fovy[cam_id]) / 2)
+    focal = camera_intrinsics(model, cam_id, depth.shape)[0, 0]
     u = (np.arange(width) + 0.5 - width / 2) / focal
     v = (np.arange(height) + 0.5 - height / 2) / focal
     d = depth.astype(np.float64)

@@ -7,6 +7,7 @@ Usage (see ``docs/interfaces.md`` for the observation layout)::
     suite.observation_space()                 # {"pixels": Dict, "pointcloud": Box, "tactile": Box, "semantic": Box}
     suite.observe(model, data, excluded_pixels={"top": mask})   # mask: bool (H, W), pixels left out of the cloud
     suite.render(data, "top")                 # uint8 (H, W, 3) for env.render()
+    suite.camera_geometry(data)               # {camera: (K, world-from-camera pose)}, OpenCV axes
     suite.close()
 
 An unselected modality costs nothing: no pads without ``tactile``, no depth without ``pointcloud``/``semantic``,
@@ -22,9 +23,11 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from gym_bimanual import robot
-from gym_bimanual.sensors.cameras import CameraRig, far_plane
+from gym_bimanual import constants, robot
+from gym_bimanual.sensors.cameras import CameraRig, camera_id, far_plane
 from gym_bimanual.sensors.pointcloud import (
+    camera_extrinsics,
+    camera_intrinsics,
     camera_points,
     farthest_point_sample,
     in_box,
@@ -35,25 +38,25 @@ from gym_bimanual.sensors.tactile import RESOLUTION, TactileReader, attach_tacti
 
 MODALITIES = ("rgb", "pointcloud", "tactile", "semantic")
 """Modalities a suite can produce (the robot state is the base environment's)."""
-CAMERA_MODALITIES = ("rgb", "pointcloud", "semantic")
+EXTRA_MODALITIES = ("depth",)
+"""Selectable, never a default: ``depth``, the per-camera depth images (for RGB-D consumers such as the DINO point
+features of ``lerobot_hemidiff.perception.dino``)."""
+CAMERA_MODALITIES = ("rgb", "pointcloud", "semantic", "depth")
 
 
 @dataclass(frozen=True)
 class SensorConfig:
     """What the suite observes."""
 
-    cameras: tuple[str, ...] = ("top", "left_wrist", "right_wrist")
+    cameras: tuple[str, ...] = constants.CAMERAS
     """Camera names (images, and the views fused into the point cloud)."""
-    image_size: tuple[int, int] = (96, 128)
+    image_size: tuple[int, int] = constants.IMAGE_SIZE
     """Rendered image (height, width) in pixels."""
     modalities: tuple[str, ...] = MODALITIES
     """Selected subset of ``MODALITIES``."""
-    num_points: int = 512
+    num_points: int = constants.NUM_POINTS
     """Points in the point cloud / semantic cloud after farthest-point sampling."""
-    workspace_box: tuple[tuple[float, float, float], tuple[float, float, float]] = (
-        (-0.45, -0.35, -0.01),
-        (0.45, 0.35, 0.6),
-    )
+    workspace_box: tuple[tuple[float, float, float], tuple[float, float, float]] = constants.WORKSPACE_BOX
     """World-frame crop box ``(min xyz, max xyz)`` in metres for the point cloud."""
     finger_geoms: tuple[str, ...] = robot.FINGER_COLLISION_GEOMS
     """Finger collision geoms that get tactile pads, in output channel order (two per gripper)."""
@@ -76,9 +79,9 @@ class SensorConfig:
             "workspace_box",
             (tuple(self.workspace_box[0]), tuple(self.workspace_box[1])),
         )
-        unknown = [m for m in self.modalities if m not in MODALITIES]
+        unknown = [m for m in self.modalities if m not in MODALITIES + EXTRA_MODALITIES]
         if unknown:
-            raise ValueError(f"unknown modalities {unknown}; choose from {list(MODALITIES)}")
+            raise ValueError(f"unknown modalities {unknown}; choose from {list(MODALITIES + EXTRA_MODALITIES)}")
         if any(m in CAMERA_MODALITIES for m in self.modalities) and not self.cameras:
             raise ValueError(f"modalities {list(self.modalities)} need at least one camera")
         if len(self.image_size) != 2 or min(self.image_size) <= 0:
@@ -90,6 +93,36 @@ class SensorConfig:
             raise ValueError(
                 f"workspace_box must be ((x0, y0, z0), (x1, y1, z1)) with min < max, got {self.workspace_box}"
             )
+
+
+def observation_space(c: SensorConfig) -> dict[str, gym.Space]:
+    """Spaces of the modalities ``c`` selects, keyed as in the observation; needs no model (the LeRobot env
+    config derives its features from it)."""
+    n = c.num_points
+    # xyz lies in the crop box (or is all zeros when nothing was seen)
+    xyz_low = np.minimum(np.asarray(c.workspace_box[0], np.float32), 0)
+    xyz_high = np.maximum(np.asarray(c.workspace_box[1], np.float32), 0)
+    spaces: dict[str, gym.Space] = {}
+    if "rgb" in c.modalities:
+        spaces["pixels"] = gym.spaces.Dict(
+            {cam: gym.spaces.Box(0, 255, (*c.image_size, 3), dtype=np.uint8) for cam in c.cameras}
+        )
+    if "pointcloud" in c.modalities:
+        low = np.concatenate([xyz_low, np.zeros(3)]).astype(np.float32)
+        high = np.concatenate([xyz_high, np.ones(3)]).astype(np.float32)
+        spaces["pointcloud"] = gym.spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
+    if "tactile" in c.modalities:
+        shape = (RESOLUTION, RESOLUTION, len(c.finger_geoms))
+        spaces["tactile"] = gym.spaces.Box(0.0, np.inf, shape, dtype=np.float32)
+    if "semantic" in c.modalities:
+        low = np.concatenate([xyz_low, -np.ones(SEMANTIC_CHANNELS)]).astype(np.float32)
+        high = np.concatenate([xyz_high, np.ones(SEMANTIC_CHANNELS)]).astype(np.float32)
+        spaces["semantic"] = gym.spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
+    if "depth" in c.modalities:
+        spaces["depth"] = gym.spaces.Dict(
+            {cam: gym.spaces.Box(0.0, np.inf, tuple(c.image_size), dtype=np.float32) for cam in c.cameras}
+        )
+    return spaces
 
 
 class SensorSuite:
@@ -105,7 +138,7 @@ class SensorSuite:
         self.config = config
         selected = set(config.modalities)
         self._want_rgb = bool(selected & {"rgb", "pointcloud"})
-        self._want_depth = bool(selected & {"pointcloud", "semantic"})
+        self._want_depth = bool(selected & {"pointcloud", "semantic", "depth"})
         self._want_segmentation = "semantic" in selected
         self._model = model
         self._uses_cameras = bool(selected & set(CAMERA_MODALITIES))
@@ -119,28 +152,8 @@ class SensorSuite:
         return CameraRig(self._model, cameras, c.image_size, c.visible_groups, c.convex_hulls)
 
     def observation_space(self) -> dict[str, gym.Space]:
-        """Spaces of the selected modalities, keyed as in the observation."""
-        c, n = self.config, self.config.num_points
-        # xyz lies in the crop box (or is all zeros when nothing was seen)
-        xyz_low = np.minimum(np.asarray(c.workspace_box[0], np.float32), 0)
-        xyz_high = np.maximum(np.asarray(c.workspace_box[1], np.float32), 0)
-        spaces: dict[str, gym.Space] = {}
-        if "rgb" in c.modalities:
-            spaces["pixels"] = gym.spaces.Dict(
-                {cam: gym.spaces.Box(0, 255, (*c.image_size, 3), dtype=np.uint8) for cam in c.cameras}
-            )
-        if "pointcloud" in c.modalities:
-            low = np.concatenate([xyz_low, np.zeros(3)]).astype(np.float32)
-            high = np.concatenate([xyz_high, np.ones(3)]).astype(np.float32)
-            spaces["pointcloud"] = gym.spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
-        if "tactile" in c.modalities:
-            shape = (RESOLUTION, RESOLUTION, len(c.finger_geoms))
-            spaces["tactile"] = gym.spaces.Box(0.0, np.inf, shape, dtype=np.float32)
-        if "semantic" in c.modalities:
-            low = np.concatenate([xyz_low, -np.ones(SEMANTIC_CHANNELS)]).astype(np.float32)
-            high = np.concatenate([xyz_high, np.ones(SEMANTIC_CHANNELS)]).astype(np.float32)
-            spaces["semantic"] = gym.spaces.Box(np.tile(low, (n, 1)), np.tile(high, (n, 1)), dtype=np.float32)
-        return spaces
+        """Spaces of the selected modalities, keyed as in the observation (:func:`observation_space`)."""
+        return observation_space(self.config)
 
     def observe(
         self,
@@ -161,7 +174,7 @@ class SensorSuite:
         c = self.config
         obs: dict = {}
         if self._uses_cameras:
-            pixels, xyz, colours, geoms = {}, [], [], []
+            pixels, depths, xyz, colours, geoms = {}, {}, [], [], []
             for cam in c.cameras:
                 frame = self._rig.render(
                     data,
@@ -172,6 +185,8 @@ class SensorSuite:
                 )
                 if "rgb" in c.modalities:
                     pixels[cam] = frame.rgb
+                if "depth" in c.modalities:
+                    depths[cam] = frame.depth
                 if self._want_depth:
                     points = camera_points(model, data, self._rig.camera_ids[cam], frame.depth)
                     keep = valid_pixels(frame.depth, self._far, excluded_pixels.get(cam))
@@ -183,6 +198,8 @@ class SensorSuite:
                         geoms.append(frame.segmentation.reshape(-1)[keep])
             if pixels:
                 obs["pixels"] = pixels
+            if depths:
+                obs["depth"] = depths
             if self._want_depth:
                 obs.update(self._clouds(np.concatenate(xyz), colours, geoms))
         if self._tactile is not None:
@@ -209,6 +226,15 @@ class SensorSuite:
             )
             out["semantic"] = np.concatenate([xyz_s, sem], axis=1)
         return out
+
+    def camera_geometry(self, data: mujoco.MjData) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """Per observed camera: (K (3, 3) OpenCV intrinsics at the image size, world-from-camera (4, 4) pose in
+        OpenCV axes) for the current ``data``; what lifts a pixel of ``pixels`` / ``depth`` to the world frame."""
+        ids = {cam: camera_id(self._model, cam) for cam in self.config.cameras}
+        return {
+            cam: (camera_intrinsics(self._model, i, self.config.image_size), camera_extrinsics(data, i))
+            for cam, i in ids.items()
+        }
 
     def render(self, data: mujoco.MjData, camera: str) -> np.ndarray:
         """uint8 (H, W, 3) RGB view from any camera of the model, at the configured image size."""

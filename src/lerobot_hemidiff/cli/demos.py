@@ -19,6 +19,7 @@ import json
 import time
 
 import numpy as np
+from gym_bimanual import constants
 from tqdm import tqdm
 
 
@@ -41,10 +42,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         help="dataset repo id stored in the metadata (default local/<task>)",
     )
-    p.add_argument("--modalities", nargs="*", default=["rgb", "pointcloud", "tactile", "semantic"])
-    p.add_argument("--cameras", nargs="+", default=["top", "left_wrist", "right_wrist"])
-    p.add_argument("--image-size", nargs=2, type=int, default=[96, 128], metavar=("H", "W"))
-    p.add_argument("--num-points", type=int, default=512)
+    p.add_argument(
+        "--modalities", nargs="*", default=None, help="sensor modalities to record (default: every one the env has)"
+    )
+    p.add_argument("--cameras", nargs="+", default=list(constants.CAMERAS))
+    p.add_argument("--image-size", nargs=2, type=int, default=list(constants.IMAGE_SIZE), metavar=("H", "W"))
+    p.add_argument("--num-points", type=int, default=constants.NUM_POINTS)
     p.add_argument(
         "--workspace-box",
         nargs=6,
@@ -53,7 +56,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
         help="point-cloud crop box in metres (default: the environment's, which keeps the table top)",
     )
-    p.add_argument("--fps", type=float, default=10.0, help="control rate (Hz)")
+    p.add_argument("--fps", type=float, default=constants.CONTROL_HZ, help="control rate (Hz)")
     p.add_argument(
         "--environment-state",
         action="store_true",
@@ -95,7 +98,7 @@ def make_env(args: argparse.Namespace):
     difficulty = json.loads(args.difficulty) if args.difficulty.lstrip().startswith("{") else args.difficulty
     return gym.make(
         env_id,
-        modalities=tuple(args.modalities),
+        **({"modalities": tuple(args.modalities)} if args.modalities is not None else {}),
         cameras=tuple(args.cameras),
         image_size=tuple(args.image_size),
         num_points=args.num_points,

@@ -20,13 +20,15 @@ import sys
 import time
 from pathlib import Path
 
+from gym_bimanual.constants import WORKSPACE_BOX
+
 from lerobot_hemidiff.configuration_hemidiff import NOISE_SCHEDULERS, PREDICTION_TYPES
 
 BIN = Path(sys.executable).parent
 MAIN_JOB_DIFFICULTY = '{"xy_range": [0.01, 0.01], "yaw_range_deg": 2.0}'
 """The default difficulty of LiftTray-v0 here: easy with the tray's pose randomised by +-1 cm and +-2 degrees instead
 of +-3-4 cm and +-5 degrees: what the main job learns on a 2-core CPU (benchmarks/results/quickstart.md)."""
-TABLE_FREE_BOX = (-0.45, -0.35, 0.008, 0.45, 0.35, 0.6)
+TABLE_FREE_BOX = (*WORKSPACE_BOX[0][:2], 0.008, *WORKSPACE_BOX[1])
 """Default crop box of the main job: the environment's workspace box without the table top."""
 
 

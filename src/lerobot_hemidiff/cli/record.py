@@ -37,6 +37,7 @@ from typing import Protocol
 import draccus
 import numpy as np
 from draccus.utils import DecodingError, ParsingError
+from gym_bimanual import constants
 from lerobot.teleoperators.config import TeleoperatorConfig
 
 from lerobot_hemidiff.dataset_writer import DemoWriter
@@ -73,13 +74,13 @@ class RecordConfig:
     """Control steps per episode at most (default: the task's max_episode_steps)."""
     difficulty: str = "easy"
     """Task difficulty preset."""
-    modalities: list[str] = field(default_factory=lambda: ["rgb", "pointcloud", "tactile", "semantic"])
-    """Observation modalities to simulate and record (state is always recorded)."""
-    cameras: list[str] = field(default_factory=lambda: ["top", "left_wrist", "right_wrist"])
+    modalities: list[str] | None = None
+    """Observation modalities to simulate and record (state is always recorded); None: every one the env has."""
+    cameras: list[str] = field(default_factory=lambda: list(constants.CAMERAS))
     """Cameras to render (for rgb, point clouds and semantics)."""
-    image_size: list[int] = field(default_factory=lambda: [96, 128])
+    image_size: list[int] = field(default_factory=lambda: list(constants.IMAGE_SIZE))
     """Camera image height and width."""
-    num_points: int = 512
+    num_points: int = constants.NUM_POINTS
     """Points per point cloud."""
     seed: int = 0
     """Seed of the first episode's reset; attempt k uses seed + k. Also seeds the scripted operator."""
@@ -321,7 +322,7 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
 
     env = gym.make(
         cfg.env_id,
-        modalities=tuple(cfg.modalities),
+        **({"modalities": tuple(cfg.modalities)} if cfg.modalities is not None else {}),
         cameras=tuple(cfg.cameras),
         image_size=tuple(cfg.image_size),
         num_points=cfg.num_points,

@@ -4,15 +4,15 @@ from dataclasses import dataclass, field
 
 from lerobot.teleoperators.config import TeleoperatorConfig
 
+from gym_bimanual.constants import ARM_JOINT_NAMES, ARMS
+
 from .safety import DEFAULT_MAX_START_DELTA, DEFAULT_RAMP_STEPS
 
-ARM_JOINT_NAMES = ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate")
-"""The six ViperX/ALOHA arm joints, base to wrist."""
 
 ARM_MOTOR_NAMES = (*ARM_JOINT_NAMES, "gripper")
 """One GELLO arm's servos in bus order: the six joints, then the gripper trigger."""
 
-BIMANUAL_ACTION_NAMES = tuple(f"{side}_{motor}.pos" for side in ("left", "right") for motor in ARM_MOTOR_NAMES)
+BIMANUAL_ACTION_NAMES = tuple(f"{side}_{motor}.pos" for side in ARMS for motor in ARM_MOTOR_NAMES)
 """`bi_gello` action keys in the ALOHA / `agent_pos` order `[L 6 joints, L gripper, R 6 joints, R gripper]`."""
 
 ALOHA_START_POSE = (0.0, -0.96, 1.16, 0.0, -0.3, 0.0)
