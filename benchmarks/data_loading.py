@@ -2,7 +2,8 @@
 
 Run from the repository root:
 
-    MUJOCO_GL=egl .venv/bin/python benchmarks/data_loading.py
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.data_loading --episodes 4 --samples 40
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.data_loading --episodes 1 --samples 5 --only state --results /tmp/d
 
 For each configuration, ``hemidiff-demos`` records ``--episodes`` LiftTray episodes into a temporary dataset;
 then ``LeRobotDataset`` with HemiDiff's default windows (2 observation steps, 16 actions) is indexed
@@ -11,7 +12,8 @@ then ``LeRobotDataset`` with HemiDiff's default windows (2 observation steps, 16
 sample are reported, with the time a batch of 64 takes in one loader process. LeRobot 0.6 decodes non-video
 features row by row into Python lists (``hf_transform_to_torch``), and every delta-timestamp query decodes whole
 rows, so array-valued features (point clouds, tactile pads) are paid for on every one of the ~20 rows a sample
-touches; the fast reader indexes in-memory columns. Writes ``benchmarks/results/data_loading.json`` and ``.md``.
+touches; the fast reader indexes in-memory columns. Writes ``benchmarks/results/data_loading/`` (``results.json``,
+``report.md``).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
+import re
 import sys
 import tempfile
 import time
@@ -28,12 +30,19 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from provenance import MACHINE, git_commit
-
+from benchmarks import provenance, runner, schema
 from lerobot_hemidiff.cli.quickstart import TABLE_FREE_BOX
 
-RESULTS = Path(__file__).parent / "results"
-BIN = Path(sys.executable).parent
+SUITE = "data_loading"
+TITLE = "LeRobotDataset sample cost per recorded modality set"
+COLUMNS = [
+    schema.column("config", "recorded"),
+    schema.column("ms_per_sample", "LeRobot's reader: ms per sample", "{ms_per_sample:.1f}"),
+    schema.column("s_per_batch_64", "s per batch of 64", "{s_per_batch_64:.2f}"),
+    schema.column("fast_ms_per_sample", "fast reader: ms per sample", "{fast_ms_per_sample:.2f}"),
+    schema.column("fast_s_per_batch_64", "s per batch of 64 (fast)", "{fast_s_per_batch_64:.3f}"),
+    schema.column("speed_up", "speed-up", "{speed_up:.0f}x"),
+]
 CONFIGS = {
     "state only": ([], 512),
     "tactile": (["tactile"], 512),
@@ -49,12 +58,9 @@ OBSERVATION_KEYS = {"pointcloud": "observation.pointcloud", "tactile": "observat
 
 
 def record(root: Path, modalities: list[str], points: int, episodes: int) -> None:
-    subprocess.run(
-        [str(BIN / "hemidiff-demos"), "--task", "LiftTray-v0", "--episodes", str(episodes), "--root", str(root),
-         "--num-points", str(points), "--workspace-box", *map(str, TABLE_FREE_BOX), "--cameras", "top",
-         "--modalities", *modalities],
-        check=True, capture_output=True,
-    )
+    runner.run([runner.BIN / "hemidiff-demos", "--task", "LiftTray-v0", "--episodes", episodes, "--root", root,
+                "--num-points", points, "--workspace-box", *TABLE_FREE_BOX, "--cameras", "top",
+                "--modalities", *modalities])
 
 
 def ms_per_sample(root: Path, modalities: list[str], samples: int, fast: bool) -> float:
@@ -75,14 +81,29 @@ def ms_per_sample(root: Path, modalities: list[str], samples: int, fast: bool) -
     return 1e3 * sorted(times)[len(times) // 2]
 
 
-def main() -> None:
+def section(rows: list[dict], prov: dict, settings: dict) -> dict:
+    for row in rows:
+        row["speed_up"] = row["ms_per_sample"] / row["fast_ms_per_sample"]
+    return schema.section(
+        "samples", "Milliseconds per training sample, LeRobot's reader vs the fast reader", COLUMNS, rows,
+        provenance=prov, settings=settings,
+        description="One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's "
+        "default windows); median over spread-out frames; point clouds cropped above the table top.")
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=5, help="episodes recorded per configuration")
     parser.add_argument("--samples", type=int, default=60, help="samples timed per configuration (median)")
-    args = parser.parse_args()
+    parser.add_argument("--only", default="", help="regex: measure only the configurations whose name matches")
+    schema.add_results_argument(parser, SUITE)
+    args = parser.parse_args(argv)
+    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, (modalities, points) in CONFIGS.items():
+            if not re.search(args.only, name):
+                continue
             root = Path(tmp) / name.replace(" ", "_").replace(",", "").replace("+", "and")
             record(root, modalities, points, args.episodes)
             stock, fast = (ms_per_sample(root, modalities, args.samples, use_fast) for use_fast in (False, True))
@@ -90,33 +111,8 @@ def main() -> None:
                          "s_per_batch_64": 64 * stock / 1e3, "fast_ms_per_sample": fast,
                          "fast_s_per_batch_64": 64 * fast / 1e3})
             print(json.dumps(rows[-1]), flush=True)
-    commit = git_commit()
-    result = {
-        "command": "python benchmarks/data_loading.py " + " ".join(sys.argv[1:]),
-        "git_commit": commit,
-        "machine": MACHINE,
-        "load_average": os.getloadavg(),
-        "rows": rows,
-    }
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "data_loading.json").write_text(json.dumps(result, indent=2) + "\n")
-    lines = [
-        "# LeRobotDataset sample cost per recorded modality set", "",
-        f"Command: `{result['command']}` at commit {result['git_commit']}; {result['machine']}; load average after "
-        f"{tuple(round(v, 1) for v in result['load_average'])}.",
-        (
-            "One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default "
-            "windows); median over spread-out frames; point clouds cropped above the table top."
-        ),
-        "",
-        "| recorded | LeRobot's reader: ms per sample | s per batch of 64 | fast reader: ms per sample | s per batch "
-        "of 64 | speed-up |", "|---|---|---|---|---|---|",
-    ]
-    lines += [f"| {r['config']} | {r['ms_per_sample']:.1f} | {r['s_per_batch_64']:.2f} | "
-              f"{r['fast_ms_per_sample']:.2f} | {r['fast_s_per_batch_64']:.3f} | "
-              f"{r['ms_per_sample'] / r['fast_ms_per_sample']:.0f}x |" for r in rows]
-    (RESULTS / "data_loading.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    settings = {"episodes": args.episodes, "samples": args.samples}
+    schema.merge(args.results, SUITE, TITLE, section(rows, run.finish(), settings))
 
 
 if __name__ == "__main__":

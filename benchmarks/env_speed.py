@@ -2,7 +2,8 @@
 
 Run from the repository root:
 
-    MUJOCO_GL=egl .venv/bin/python benchmarks/env_speed.py --steps 40 --demo-episodes 3
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.env_speed --steps 40 --demo-episodes 3
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.env_speed --steps 3 --demo-episodes 1 --only state --results /tmp/e
 
 For each configuration, the LiftTray scripted expert drives the env for ``--steps`` control steps (10 Hz, 50
 physics steps each); the time per ``env.step`` is split into the observation (``SensorSuite.observe``) and the
@@ -10,7 +11,7 @@ rest (physics, control ramp, task evaluation). Wall time and this process's CPU 
 software renderer's included) are both reported: on a shared machine the wall time grows with the load of other
 processes, the CPU time much less. Then ``hemidiff-demos`` records ``--demo-episodes`` episodes per
 configuration into a temporary dataset: episodes per minute (expert + env + writing the LeRobot dataset). Writes
-``benchmarks/results/env_speed.json`` and ``.md``.
+``benchmarks/results/env_speed/`` (``results.json``, ``report.md``).
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
+import re
+import sys
 import tempfile
 import time
-from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -31,7 +32,17 @@ import gymnasium as gym
 import numpy as np
 from gym_bimanual.scripted import make_expert
 
-RESULTS = Path(__file__).parent / "results"
+from benchmarks import provenance, schema
+
+SUITE = "env_speed"
+TITLE = "gym_bimanual env speed (LiftTray-v0, 10 Hz control, 3 cameras at 96x128, 512 points)"
+COLUMNS = [
+    schema.column("config"), schema.column("step_ms_mean", "wall ms / step (mean)"),
+    schema.column("step_ms_median", "wall ms / step (median)"),
+    schema.column("step_cpu_ms_median", "CPU ms / step (median)"),
+    schema.column("observe_ms_median", "observe wall ms (median)"), schema.column("steps_per_s", "steps / s (wall)"),
+    schema.column("demo_episodes_per_min", "demo episodes / min"),
+]
 CONFIGS = {
     "state only": (),
     "rgb (3 cams)": ("rgb",),
@@ -109,49 +120,30 @@ def demo_rate(modalities: tuple[str, ...], episodes: int) -> dict:
     }
 
 
-def main() -> None:
+def section(rows: list[dict], prov: dict, settings: dict) -> dict:
+    return schema.section("steps", "Control-step cost and demo recording rate per sensor configuration", COLUMNS, rows,
+                          provenance=prov, settings=settings,
+                          notes=["Target: <= 50 ms per control step with all modalities."])
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=40)
-    parser.add_argument("--demo-episodes", type=int, default=3)
-    args = parser.parse_args()
-    machine = (
-        f"{platform.machine()}, {os.cpu_count()} CPU cores (shared), no GPU; load avg {os.getloadavg()[0]:.1f} at start"
-    )
+    parser.add_argument("--steps", type=int, default=40, help="timed control steps per configuration")
+    parser.add_argument("--demo-episodes", type=int, default=3, help="hemidiff-demos episodes per configuration")
+    parser.add_argument("--only", default="", help="regex: measure only the configurations whose name matches")
+    schema.add_results_argument(parser, SUITE)
+    args = parser.parse_args(argv)
+    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
     rows = []
     for name, modalities in CONFIGS.items():
-        row = {
-            "config": name,
-            "modalities": list(modalities),
-            **step_cost(modalities, args.steps),
-        }
+        if not re.search(args.only, name):
+            continue
+        row = {"config": name, "modalities": list(modalities), **step_cost(modalities, args.steps)}
         row.update(demo_rate(modalities, args.demo_episodes))
         rows.append(row)
         print(json.dumps(row), flush=True)
-    machine += f", {os.getloadavg()[0]:.1f} at the end"
-    command = f"MUJOCO_GL=egl .venv/bin/python benchmarks/env_speed.py --steps {args.steps} --demo-episodes {args.demo_episodes}"
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "env_speed.json").write_text(
-        json.dumps({"command": command, "machine": machine, "results": rows}, indent=1)
-    )
-    lines = [
-        "# gym_bimanual env speed (LiftTray-v0, 10 Hz control, 3 cameras at 96x128, 512 points)",
-        "",
-        f"Command: `{command}`; machine: {machine}.",
-        "Target: <= 50 ms per control step with all modalities.",
-        "",
-        (
-            "| config | wall ms / step (mean) | wall ms / step (median) | CPU ms / step (median) "
-            "| observe wall ms (median) | steps / s (wall) | demo episodes / min |"
-        ),
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['config']} | {r['step_ms_mean']} | {r['step_ms_median']} | {r['step_cpu_ms_median']} | "
-            f"{r['observe_ms_median']} | "
-            f"{r['steps_per_s']} | {r['demo_episodes_per_min']} |"
-        )
-    (RESULTS / "env_speed.md").write_text("\n".join(lines) + "\n")
+    settings = {"steps": args.steps, "demo_episodes": args.demo_episodes}
+    schema.merge(args.results, SUITE, TITLE, section(rows, run.finish(), settings))
 
 
 if __name__ == "__main__":

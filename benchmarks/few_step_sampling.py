@@ -2,14 +2,17 @@
 
 Run from the repository root after the main job (`bash scripts/quickstart.sh`, default workdir):
 
-    MUJOCO_GL=egl .venv/bin/python benchmarks/few_step_sampling.py --workdir runs/quickstart
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.few_step_sampling --workdir runs/quickstart
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.few_step_sampling --workdir runs/quickstart --episodes 1 \
+        --only unguided --evals /tmp/f/evals --results /tmp/f          # a tiny trial, apart from the real evaluations
 
 Each row evaluates the quickstart's checkpoint with `lerobot-eval` exactly as the main job's stage 3 does (same env
 settings and evaluation seeds, `hemidiff-quickstart`'s own command), with the row's `--policy.*` overrides: the
 sampler (DDPM, DDIM or DPM-Solver++), its number of reverse steps (= network evaluations per chunk), and which
-reverse steps the coordination guidance acts on. Resumable: a row whose `eval_info.json` exists is read, not rerun.
-Writes `benchmarks/results/few_step_sampling_<prediction type>.json` and `.md` with the git commit and the load
-average. A main job trained with `hemidiff-quickstart --prediction-type sample` is measured the same way.
+reverse steps the coordination guidance acts on. Resumable: a row whose `eval_info.json` exists under `--evals`
+(default `<workdir>/sampling`) is read, not rerun. Writes the section `<prediction type>` of
+`benchmarks/results/few_step_sampling/` (`results.json`, `report.md`). A main job trained with `hemidiff-quickstart
+--prediction-type sample` is measured the same way.
 """
 
 from __future__ import annotations
@@ -17,19 +20,23 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
+import re
 import sys
-import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from provenance import MACHINE, git_commit, write_results
-
+from benchmarks import provenance, runner, schema
 from lerobot_hemidiff.cli import quickstart
 
-RESULTS = Path(__file__).parent / "results"
+SUITE = "few_step_sampling"
+TITLE = "Few-step sampling on main-job checkpoints"
+COLUMNS = [
+    schema.column("name", "sampler"), schema.column("steps", "network evaluations per chunk"),
+    schema.column("successes", "success", "{successes}/{episodes}"),
+    schema.column("differ", "diff vs DDPM-100"), schema.column("wall_s", "eval wall s"),
+]
 ROWS = {
     # name: (quickstart evaluation flags, extra lerobot-eval overrides)
     "DDPM-100": (["--noise-scheduler", "DDPM", "--inference-steps", "100"], []),
@@ -54,13 +61,12 @@ def evaluate(name: str, flags: list[str], overrides: list[str], args) -> dict:
     """One row: the quickstart's evaluation command with the row's flags; cached in the row's folder."""
     qs = quickstart.parse_args(["--workdir", str(args.workdir), "--eval-episodes", str(args.episodes), *flags])
     checkpoint = args.workdir.resolve() / "train" / "checkpoints" / "last" / "pretrained_model"
-    out = args.workdir.resolve() / "sampling" / "".join(c if c.isalnum() else "_" for c in name.lower())
+    out = (args.evals or args.workdir / "sampling").resolve() / "".join(c if c.isalnum() else "_" for c in name.lower())
     info_file, seconds_file = out / "eval_info.json", out / "wall_seconds.txt"
     if not info_file.exists():
-        cmd = [str(c) for c in quickstart.eval_command(qs, checkpoint, out, quickstart.sensor_modalities(qs))]
-        start = time.monotonic()
-        subprocess.run([*cmd, *overrides], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        seconds_file.write_text(f"{time.monotonic() - start:.1f}\n")
+        cmd = quickstart.eval_command(qs, checkpoint, out, quickstart.sensor_modalities(qs))
+        done = runner.run([*cmd, *overrides], log=out.parent / f"{out.name}.log")
+        seconds_file.write_text(f"{done.seconds:.1f}\n")
     metrics = json.loads(info_file.read_text())["per_task"][0]["metrics"]
     successes = [bool(s) for s in metrics["successes"]]
     return {"name": name, "flags": flags, "overrides": overrides, "episodes": len(successes),
@@ -68,46 +74,40 @@ def evaluate(name: str, flags: list[str], overrides: list[str], args) -> dict:
             "wall_s": float(seconds_file.read_text()) if seconds_file.exists() else None}
 
 
-def markdown(result: dict) -> str:
-    base = result["rows"][0]
-    lines = [
-        f"# Few-step sampling on a main-job checkpoint (prediction_type={result['prediction_type']})", "",
-        f"Command: `{result['command']}` at commit {result['git_commit']}; {result['machine']}; load average "
-        f"{result['load_average_before'][0]:.1f} before, {result['load_average_after'][0]:.1f} after. Checkpoint: "
-        f"{result['checkpoint']}. Every row: `lerobot-eval` as the main job runs it, {base['episodes']} episodes on "
-        "the same seeds; 'diff' counts episodes whose outcome differs from the first row's.", "",
-        "| sampler | network evaluations per chunk | success | diff vs DDPM-100 | eval wall s |", "|---|---|---|---|---|",
-    ]
-    for row in result["rows"]:
-        steps = row["flags"][row["flags"].index("--inference-steps") + 1] if "--inference-steps" in row["flags"] else 100
-        differ = sum(a != b for a, b in zip(row["per_episode"], base["per_episode"], strict=True))
-        lines.append(f"| {row['name']} | {steps} | {row['successes']}/{row['episodes']} | {differ} | "
-                     f"{row['wall_s'] if row['wall_s'] is not None else '-'} |")
-    return "\n".join(lines) + "\n"
+def section(rows: list[dict], prov: dict, settings: dict) -> dict:
+    """The rows of one checkpoint; `steps` and `differ` (episodes whose outcome differs from DDPM-100's)."""
+    base = next((row for row in rows if row["name"] == "DDPM-100"), rows[0])
+    for row in rows:
+        flags = row["flags"]
+        row["steps"] = int(flags[flags.index("--inference-steps") + 1]) if "--inference-steps" in flags else 100
+        row["differ"] = sum(a != b for a, b in zip(row["per_episode"], base["per_episode"], strict=True))
+    return schema.section(
+        settings["prediction_type"], f"prediction_type={settings['prediction_type']}", COLUMNS, rows,
+        provenance=prov, settings=settings,
+        description=f"Checkpoint: {settings['checkpoint']}. Every row: `lerobot-eval` as the main job runs it, "
+        f"{rows[0]['episodes']} episodes on the same seeds; 'diff' counts episodes whose outcome differs from "
+        "DDPM-100's.")
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workdir", type=Path, default=Path("runs/quickstart"), help="a finished main job's workdir")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes per row (same seeds)")
-    parser.add_argument("--out", type=Path, default=None,
-                        help="results path without suffix (default: results/few_step_sampling_<prediction type>)")
+    parser.add_argument("--only", default="", help="regex: evaluate only the rows whose name matches")
+    parser.add_argument("--evals", type=Path, default=None,
+                        help="folder of the per-row lerobot-eval outputs (default: <workdir>/sampling)")
+    schema.add_results_argument(parser, SUITE)
     args = parser.parse_args(argv)
-    load_before = os.getloadavg()
-    commit = git_commit()
+    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
     checkpoint = args.workdir / "train" / "checkpoints" / "last" / "pretrained_model"
     prediction_type = json.loads((checkpoint / "config.json").read_text())["prediction_type"]
-    args.out = args.out or RESULTS / f"few_step_sampling_{prediction_type}"
     rows = []
     for name, (flags, overrides) in ROWS.items():
-        rows.append(evaluate(name, flags, overrides, args))
-        print(json.dumps({k: rows[-1][k] for k in ("name", "successes", "episodes", "wall_s")}), flush=True)
-    result = {
-        "command": "python benchmarks/few_step_sampling.py " + " ".join(argv or sys.argv[1:]), "git_commit": commit,
-        "machine": MACHINE, "load_average_before": load_before, "load_average_after": os.getloadavg(),
-        "checkpoint": str(checkpoint), "prediction_type": prediction_type, "rows": rows,
-    }
-    write_results(args.out, result, markdown)
+        if re.search(args.only, name):
+            rows.append(evaluate(name, flags, overrides, args))
+            print(json.dumps({k: rows[-1][k] for k in ("name", "successes", "episodes", "wall_s")}), flush=True)
+    settings = {"checkpoint": str(checkpoint), "prediction_type": prediction_type, "episodes": args.episodes}
+    schema.merge(args.results, SUITE, TITLE, section(rows, run.finish(), settings))
 
 
 if __name__ == "__main__":

@@ -117,7 +117,8 @@ def markdown(res: dict) -> str:
     head = [f"# {res['title']}", "", "Generated from `results.json` by `benchmarks.schema`; do not edit.", ""]
     if res.get("description"):
         head += [res["description"], ""]
-    return "\n".join(head) + "\n".join(section_markdown(s) + "\n" for s in res["sections"]).rstrip() + "\n"
+    body = "\n".join(section_markdown(s) for s in res["sections"])
+    return "\n".join(head) + "\n" + body
 
 
 # ---------------------------------------------------------------- files

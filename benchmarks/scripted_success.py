@@ -2,28 +2,38 @@
 
 Run from the repository root:
 
-    .venv/bin/python benchmarks/scripted_success.py --seeds 50
+    .venv/bin/python -m benchmarks.scripted_success --seeds 50
+    .venv/bin/python -m benchmarks.scripted_success --seeds 2 --tasks LiftTray --difficulties easy --results /tmp/s
 
-Writes ``benchmarks/results/scripted_success.json`` and ``.md``. Episode ``i`` uses ``env.reset(seed=i)`` and
-expert rng ``numpy.random.default_rng(i)``; success is the env's ``info["is_success"]`` at the episode end.
+Writes ``benchmarks/results/scripted_success/`` (``results.json``, ``report.md``). Episode ``i`` uses
+``env.reset(seed=i)`` and expert rng ``numpy.random.default_rng(i)``; success is the env's ``info["is_success"]`` at
+the episode end.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
-from pathlib import Path
 
 import gym_bimanual
 import gymnasium as gym
 import numpy as np
 from gym_bimanual.scripted import make_expert, rollout
 
-RESULTS = Path(__file__).parent / "results"
+from benchmarks import provenance, schema
+
+SUITE = "scripted_success"
+TITLE = "Scripted expert success (gym_bimanual, state-only)"
+COLUMNS = [
+    schema.column("task"), schema.column("difficulty"),
+    schema.column("successes", fmt="{successes}/{episodes}"), schema.column("success_rate", "rate", "{success_rate:.2f}"),
+    schema.column("mean_steps", "mean steps", "{mean_steps:.1f}"),
+    schema.column("seconds_per_episode", "s / episode", "{seconds_per_episode:.2f}"),
+    schema.column("failed_seeds", "failed seeds"),
+]
+SETTINGS = {"control_hz": 10, "observation": "state only"}
 
 
 def measure(task: str, difficulty: str, seeds: int) -> dict:
@@ -47,41 +57,25 @@ def measure(task: str, difficulty: str, seeds: int) -> dict:
     }
 
 
-def main() -> None:
+def section(rows: list[dict], prov: dict, settings: dict) -> dict:
+    return schema.section("success", "Scripted expert success per task and difficulty", COLUMNS, rows,
+                          provenance=prov, settings=settings)
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=50, help="episodes per task and difficulty")
     parser.add_argument("--tasks", nargs="+", default=list(gym_bimanual.TASKS), help="task names")
     parser.add_argument("--difficulties", nargs="+", default=["easy", "medium", "hard"], help="difficulty presets")
-    parser.add_argument("--out", type=Path, default=RESULTS / "scripted_success", help="output path without suffix")
-    args = parser.parse_args()
+    schema.add_results_argument(parser, SUITE)
+    args = parser.parse_args(argv)
+    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
     rows = []
     for task in args.tasks:
         for difficulty in args.difficulties:
-            row = measure(task, difficulty, args.seeds)
-            print(json.dumps(row))
-            rows.append(row)
-    meta = {
-        "command": " ".join(["python", "benchmarks/scripted_success.py", *sys.argv[1:]]),
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores (shared), no GPU",
-        "control_hz": 10,
-        "observation": "state only",
-    }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps({"meta": meta, "results": rows}, indent=2) + "\n")
-    lines = [
-        "# Scripted expert success (gym_bimanual, state-only)",
-        "",
-        f"Command: `{meta['command']}`; machine: {meta['machine']}.",
-        "",
-        "| task | difficulty | successes | rate | mean steps | s / episode | failed seeds |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['task']} | {r['difficulty']} | {r['successes']}/{r['episodes']} | {r['success_rate']:.2f} | "
-            f"{r['mean_steps']:.1f} | {r['seconds_per_episode']:.2f} | {r['failed_seeds']} |"
-        )
-    args.out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+            rows.append(measure(task, difficulty, args.seeds))
+            print(json.dumps(rows[-1]), flush=True)
+    schema.merge(args.results, SUITE, TITLE, section(rows, run.finish(), SETTINGS))
 
 
 if __name__ == "__main__":
