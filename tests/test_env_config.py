@@ -168,6 +168,7 @@ def test_lerobot_eval_runs_an_episode_of_each_task(tmp_path):
             "--env.modalities=[rgb]",
             "--env.cameras=[top]",
             "--env.image_size=[48,64]",
+            "--env.render_size=[120,160]",
             "--env.episode_length=3",
             f"--policy.path={tmp_path / 'policy'}",
             "--policy.device=cpu",
@@ -200,8 +201,13 @@ def test_lerobot_eval_runs_an_episode_of_each_task(tmp_path):
     )
     assert result.returncode == 0, result.stderr[-3000:]
     assert (result.stderr + result.stdout).count("End of eval") == len(TASKS)
+    import av
+
     for task in TASKS:
-        assert (tmp_path / task / "videos" / "bimanual_0" / "eval_episode_0.mp4").exists(), task
+        video = tmp_path / task / "videos" / "bimanual_0" / "eval_episode_0.mp4"
+        with av.open(str(video)) as container:  # frames at render_size, not the policy camera's 48x64
+            stream = container.streams.video[0]
+            assert (stream.height, stream.width) == (120, 160), task
 
 
 @pytest.mark.parametrize(
@@ -226,5 +232,25 @@ def test_features_are_the_environments_observation_space(kwargs):
         assert {k: tuple(f.shape) for k, f in cfg.features.items() if k != "action"} == shapes
         assert set(shapes) == {f"pixels/{c}" for c in spaces.get("pixels", {})} | (set(spaces) - {"pixels"})
         assert cfg.features["action"].shape == env.action_space.shape
+    finally:
+        env.close()
+
+
+def test_render_size_from_the_command_line_sizes_render_not_the_observation():
+    import gymnasium as gym
+
+    @dataclass
+    class Wrapper:
+        env: EnvConfig
+
+    cfg = draccus.parse(
+        Wrapper, args=["--env.type=bimanual", "--env.modalities=[rgb]", "--env.cameras=[top]", "--env.render_size=[120,160]"]
+    ).env
+    assert BimanualEnvConfig().gym_kwargs["render_size"] == (480, 640)
+    env = gym.make(cfg.gym_id, **cfg.gym_kwargs)
+    try:
+        obs, _ = env.reset(seed=0)
+        assert env.render().shape == (120, 160, 3)
+        assert obs["pixels"]["top"].shape == (96, 128, 3) == tuple(cfg.features["pixels/top"].shape)
     finally:
         env.close()

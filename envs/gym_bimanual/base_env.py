@@ -33,8 +33,9 @@ from gym_bimanual.perturbations import Perturbations
 
 try:  # the sensors package is optional: state-only environments work without it
     from gym_bimanual.sensors import MODALITIES, SensorConfig, SensorSuite
+    from gym_bimanual.sensors.cameras import CameraRig
 except ImportError as _sensor_import_error:  # pragma: no cover - depends on the checkout
-    SensorConfig = SensorSuite = None
+    SensorConfig = SensorSuite = CameraRig = None
     MODALITIES = ()
     _SENSOR_IMPORT_ERROR = _sensor_import_error
 else:
@@ -99,6 +100,7 @@ class BimanualEnv(gym.Env):
         difficulty: str | dict = "easy",
         perturbations: dict | None = None,
         render_mode: str | None = "rgb_array",
+        render_size: tuple[int, int] = constants.RENDER_SIZE,
         environment_state: bool = False,
     ):
         if render_mode not in (None, "rgb_array"):
@@ -106,6 +108,9 @@ class BimanualEnv(gym.Env):
         if control_hz <= 0:
             raise ValueError(f"control_hz must be positive, got {control_hz}")
         self.render_mode = render_mode
+        self.render_size = tuple(int(x) for x in render_size)
+        if len(self.render_size) != 2 or min(self.render_size) <= 0:
+            raise ValueError(f"render_size must be (height, width) > 0, got {render_size}")
         self.environment_state = environment_state
         self.difficulty = resolve_difficulty(self.difficulty_presets, difficulty)
         self.control_hz = float(control_hz)
@@ -114,6 +119,8 @@ class BimanualEnv(gym.Env):
         self.image_size = tuple(image_size)
 
         spec = robot.build_scene()
+        spec.visual.global_.offheight = max(spec.visual.global_.offheight, self.render_size[0])
+        spec.visual.global_.offwidth = max(spec.visual.global_.offwidth, self.render_size[1])
         self._add_objects(spec)
         self._sensor_config = None
         if self.modalities:
@@ -326,15 +333,15 @@ class BimanualEnv(gym.Env):
         return {"is_success": bool(success), "stage": int(self._stage), "failed": bool(status.failed), **status.extra}
 
     def render(self):
+        """uint8 ``(*render_size, 3)`` view from the ``RENDER_CAMERA`` (evaluation videos), drawn by a renderer of
+        its own: the observed images keep ``image_size``."""
         if self.render_mode is None:
             return None
-        if self.sensors is not None:
-            return self.sensors.render(self.data, "top")
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, 240, 320)
-        self._renderer.update_scene(self.data, camera="top")
-        self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
-        return self._renderer.render()
+            if CameraRig is None:
+                raise ImportError(f"render() needs gym_bimanual.sensors, which failed to import ({_SENSOR_IMPORT_ERROR})")
+            self._renderer = CameraRig(self.model, (), self.render_size)
+        return self._renderer.render_view(self.data, constants.RENDER_CAMERA)
 
     def close(self):
         if self._renderer is not None:

@@ -59,6 +59,9 @@ class BimanualEnvConfig(EnvConfig):
     """Test-time perturbations (``gym_bimanual.perturbations``), e.g. ``{"tactile_failure": {"arm": "left"}}``."""
     render_mode: str = "rgb_array"
     """Gymnasium render mode (videos of evaluation episodes)."""
+    render_size: list[int] = field(default_factory=lambda: list(constants.RENDER_SIZE))
+    """(height, width) of ``env.render()``, the evaluation videos' frames: a render camera of its own, so the
+    observed images keep ``image_size``."""
     environment_state: bool = False
     """Also observe ``observation.environment_state``, a copy of the robot state: what LeRobot's ``diffusion`` needs
     to run on the state alone (the blind baseline; the dataset needs it too: ``hemidiff-demos --environment-state``)."""
@@ -108,6 +111,7 @@ class BimanualEnvConfig(EnvConfig):
             "difficulty": self.difficulty,
             "perturbations": self.perturbations,
             "render_mode": self.render_mode,
+            "render_size": tuple(self.render_size),
             "environment_state": self.environment_state,
         }
         if self.workspace_box is not None:

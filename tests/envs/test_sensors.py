@@ -276,6 +276,5 @@ def test_full_suite_observation_matches_its_space():
     for key, space in spaces.items():
         assert space.contains(obs[key]), key
     assert set(obs["pixels"]) == {"top", "left_wrist", "right_wrist"}
-    assert suite.render(data, "front").shape == (96, 128, 3)
     suite.close()
     suite.close()

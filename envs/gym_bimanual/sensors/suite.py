@@ -6,12 +6,12 @@ Usage (see ``docs/interfaces.md`` for the observation layout)::
     suite = SensorSuite(model, config)
     suite.observation_space()                 # {"pixels": Dict, "pointcloud": Box, "tactile": Box, "semantic": Box}
     suite.observe(model, data, excluded_pixels={"top": mask})   # mask: bool (H, W), pixels left out of the cloud
-    suite.render(data, "top")                 # uint8 (H, W, 3) for env.render()
     suite.camera_geometry(data)               # {camera: (K, world-from-camera pose)}, OpenCV axes
     suite.close()
 
 An unselected modality costs nothing: no pads without ``tactile``, no depth without ``pointcloud``/``semantic``,
-no segmentation pass without ``semantic``, no renderer when only ``tactile`` is selected (until ``render``).
+no segmentation pass without ``semantic``, no renderer when only ``tactile`` is selected (``env.render()`` has
+its own, at ``render_size``).
 ``pointcloud`` and ``semantic`` share the same sampled points.
 """
 
@@ -235,12 +235,6 @@ class SensorSuite:
             cam: (camera_intrinsics(self._model, i, self.config.image_size), camera_extrinsics(data, i))
             for cam, i in ids.items()
         }
-
-    def render(self, data: mujoco.MjData, camera: str) -> np.ndarray:
-        """uint8 (H, W, 3) RGB view from any camera of the model, at the configured image size."""
-        if self._rig is None:
-            self._rig = self._make_rig(())
-        return self._rig.render_view(data, camera)
 
     def close(self) -> None:
         """Release the renderer (safe to call twice)."""
