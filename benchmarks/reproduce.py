@@ -24,6 +24,9 @@ from pathlib import Path
 from reproduce import cells
 from reproduce.diagnostics import rollout_diagnostics
 from reproduce.methods import METHODS
+
+CALIBRATION_METHODS = ["diffusion_blind", "diffusion"]
+"""The calibration's pair: a blind policy that must fail, a camera policy that must land in the target range."""
 from reproduce.plots import write_plots
 from reproduce.report import calibration_markdown, markdown
 
@@ -64,12 +67,22 @@ def commit(folder: Path, message: str) -> None:
     print(f"reproduce: could not commit {folder}: {add.stderr.strip()}")
 
 
+def setting_key(setting: dict) -> str:
+    """The name of a training setting (difficulty, demos, steps) in results and folder names."""
+    return f"{setting['difficulty']}_{setting['demos']}demos_{setting['steps']}steps"
+
+
 def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path, git: bool) -> None:
-    """Per task, try the calibration grid in order with LeRobot diffusion until success is within the target;
-    every run is saved (and committed with `git`) as it finishes."""
+    """Per task, try the calibration grid in order until a setting is one where perception matters: the blind
+    baseline (LeRobot diffusion on the state only) at most `blind_max` and LeRobot diffusion with RGB within
+    `target`. Every run is saved (and committed with `git`) as it finishes."""
     c = protocol["calibration"]
     path = out / "calibration.json"
-    cal = load_json(path, {"protocol": name, "target": c["target"], "runs": {}, "chosen": {}})
+    cal = load_json(path, {"protocol": name, "runs": {}, "chosen": {}})
+    cal.update(
+        target=c["target"], blind_max=c["blind_max"], methods=CALIBRATION_METHODS,
+        difficulties=protocol.get("difficulties", {}),
+    )
     low, high = c["target"]
 
     def save(message: str) -> None:
@@ -79,22 +92,33 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
         if git:
             commit(out, f"reproduce {name}: calibration {message}")
 
+    def in_target(run: dict) -> bool:
+        blind, rgb = (run[m]["success_rate"] for m in CALIBRATION_METHODS)
+        return blind <= c["blind_max"] and low <= rgb <= high
+
     for task in tasks:
         runs = cal["runs"].setdefault(task, {})
         for setting in c["grid"]:
-            key = f"{setting['difficulty']}_{setting['demos']}demos_{setting['steps']}steps"
-            if key not in runs:
-                checkpoint, seconds = cells.train(work, protocol, "diffusion", task, setting)
-                result = cells.evaluate(
-                    work, protocol, "diffusion", task, checkpoint, setting["difficulty"], c["eval_episodes"]
-                )
-                runs[key] = {**result, "setting": setting, "train_seconds": seconds}
-                save(f"{task} {key}")
-            if low <= runs[key]["success_rate"] <= high:
+            key = setting_key(setting)
+            run = runs.setdefault(key, {"setting": setting})
+            for method in CALIBRATION_METHODS:
+                if method not in run:
+                    checkpoint, seconds = cells.train(work, protocol, method, task, setting)
+                    result = cells.evaluate(
+                        work, protocol, method, task, checkpoint, setting["difficulty"], c["eval_episodes"]
+                    )
+                    run[method] = {**result, "train_seconds": seconds}
+                    save(f"{task} {key} {method}")
+            if in_target(run):
                 cal["chosen"][task] = {"key": key, **setting, "in_target": True}
                 break
         else:
-            key = min(runs, key=lambda k: abs(runs[k]["success_rate"] - (low + high) / 2))
+            middle = (low + high) / 2
+            key = min(
+                runs,
+                key=lambda k: (runs[k]["diffusion_blind"]["success_rate"] > c["blind_max"],
+                               abs(runs[k]["diffusion"]["success_rate"] - middle)),
+            )
             cal["chosen"][task] = {"key": key, **runs[key]["setting"], "in_target": False}
         save(f"{task} chosen {cal['chosen'][task]['key']}")
     print(calibration_markdown(cal))

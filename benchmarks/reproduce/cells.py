@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from .methods import METHODS, Method
+from .methods import METHODS, eval_flags, modalities_of, trained_by
 from .stats import summarize
 
 BIN = Path(sys.executable).parent
@@ -26,6 +26,17 @@ def run(cmd: list, log: Path) -> float:
     if code:
         raise RuntimeError(f"{Path(str(cmd[0])).name} failed ({code}); see {log}:\n" + log.read_text()[-3000:])
     return time.monotonic() - start
+
+
+def difficulty_arg(protocol: dict, task: str, name: str) -> str:
+    """The `--difficulty` / `--env.difficulty` value of a difficulty named in a protocol: a preset name, or the JSON
+    of the protocol's `difficulties[name][task]` (a dict of that task's difficulty fields)."""
+    if name not in protocol.get("difficulties", {}):
+        return name
+    per_task = protocol["difficulties"][name]
+    if task not in per_task:
+        raise ValueError(f"protocol difficulty {name!r} has no fields for {task}; it defines {sorted(per_task)}")
+    return json.dumps(per_task[task], separators=(",", ":"))
 
 
 def sensor_args(protocol: dict, flag: str, modalities) -> list[str]:
@@ -51,7 +62,8 @@ def sensor_args(protocol: dict, flag: str, modalities) -> list[str]:
 
 
 def demos(work: Path, protocol: dict, task: str, difficulty: str, episodes: int) -> Path:
-    """A dataset of at least `episodes` scripted demos of `task` (all sensor modalities), shared by every method."""
+    """A dataset of at least `episodes` scripted demos of `task` (all sensor modalities and the environment-state
+    copy of the robot state), shared by every method."""
     root = work / "data" / f"{task}_{difficulty}"
     info = root / "meta" / "info.json"
     if not info.exists() or json.loads(info.read_text())["total_episodes"] < episodes:
@@ -67,9 +79,10 @@ def demos(work: Path, protocol: dict, task: str, difficulty: str, episodes: int)
                 "--repo-id",
                 f"local/{task}_{difficulty}",
                 "--difficulty",
-                difficulty,
+                difficulty_arg(protocol, task, difficulty),
                 "--seed",
                 0,
+                "--environment-state",
                 *sensor_args(protocol, "--", protocol["sensors"]["modalities"]),
             ],
             work / "logs" / f"demos_{task}_{difficulty}.log",
@@ -77,24 +90,30 @@ def demos(work: Path, protocol: dict, task: str, difficulty: str, episodes: int)
     return root
 
 
-def policy_flags(protocol: dict, method: Method, steps: int) -> list[str]:
-    """The protocol's size flags for the method's policy type, then the method's own flags. LeRobot's own policies
-    get `input_features` = state + the protocol's cameras (VQ-BeT counts every input feature as one token type)."""
+def policy_flags(protocol: dict, name: str, steps: int) -> list[str]:
+    """The protocol's size flags for method `name`'s policy type, then the method's own flags. LeRobot's own
+    policies get `input_features` = the state, plus the protocol's cameras when the method reads RGB, plus the
+    environment-state copy for the blind baseline (VQ-BeT counts every input feature as one token type)."""
+    method, s = METHODS[name], protocol["sensors"]
+    modalities = ",".join(modalities_of(name, tuple(s["modalities"])))
     sized = [a.format(vqvae_steps=max(1, steps // 4)) for a in protocol["policy_args"][method.policy_type]]
-    flags = [f"--policy.type={method.policy_type}", *sized, *method.flags]
+    flags = [f"--policy.type={method.policy_type}", *sized, *(f.format(modalities=modalities) for f in method.flags)]
     if method.policy_type != "hemidiff":
-        s = protocol["sensors"]
-        features = {"observation.state": {"type": "STATE", "shape": [14]}} | {
-            f"observation.images.{cam}": {"type": "VISUAL", "shape": [3, *s["image_size"]]} for cam in s["cameras"]
-        }
+        features = {"observation.state": {"type": "STATE", "shape": [14]}}
+        if "rgb" in modalities_of(name, tuple(s["modalities"])):
+            features |= {
+                f"observation.images.{cam}": {"type": "VISUAL", "shape": [3, *s["image_size"]]} for cam in s["cameras"]
+            }
+        if method.environment_state:
+            features["observation.environment_state"] = {"type": "ENV", "shape": [14]}
         flags.append(f"--policy.input_features={json.dumps(features)}")
     return flags
 
 
 def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict) -> tuple[Path, float | None]:
-    """Train one (method, task) cell, resuming a crashed run; its final checkpoint and the seconds spent now (None:
-    trained earlier, e.g. by the calibration)."""
-    method, t = METHODS[method_name], protocol["train"]
+    """Train the checkpoint method `method_name` is evaluated on for `task`, resuming a crashed run; its final
+    checkpoint and the seconds spent now (None: trained earlier, e.g. by the calibration or another row)."""
+    method_name, t = trained_by(method_name), protocol["train"]
     steps, difficulty, n = setting["steps"], setting["difficulty"], setting["demos"]
     data = demos(work, protocol, task, difficulty, n)
     out = work / "train" / f"{method_name}__{task}__{difficulty}_{n}demos_{steps}steps"
@@ -108,7 +127,7 @@ def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict
         shutil.rmtree(out, ignore_errors=True)
         cmd = [
             BIN / "lerobot-train",
-            *policy_flags(protocol, method, steps),
+            *policy_flags(protocol, method_name, steps),
             f"--dataset.repo_id=local/{task}",
             f"--dataset.root={data}",
             f"--dataset.episodes=[{','.join(map(str, range(n)))}]",
@@ -137,20 +156,21 @@ def evaluate(
     perturbation: str | None = None,
 ) -> dict:
     """lerobot-eval of one checkpoint on the protocol's fixed seeds; per-episode successes and their summary."""
-    method, e = METHODS[method_name], protocol["eval"]
+    method, e, sensors = METHODS[method_name], protocol["eval"], tuple(protocol["sensors"]["modalities"])
     settings = protocol["robustness"]["perturbations"][perturbation] if perturbation else None
     needs = {"occlusion_patch": "rgb", "viewpoint_shift": "rgb", "lighting": "rgb", "tactile_failure": "tactile"}
     extra = [needs[k] for k in settings or {} if k in needs]
     extra += [v["name"] for k, v in (settings or {}).items() if k == "drop_modality"]
-    modalities = [m for m in protocol["sensors"]["modalities"] if m in set(method.modalities) | set(extra)]
-    out = work / "eval" / f"{checkpoint.parent.parent.parent.name}__{perturbation or 'nominal'}_{episodes}eps"
+    modalities = [m for m in sensors if m in set(modalities_of(method_name, sensors)) | set(extra)]
+    out = work / "eval" / f"{method_name}__{task}__{checkpoint.parent.parent.parent.name}__{perturbation or 'nominal'}_{episodes}eps"
     shutil.rmtree(out, ignore_errors=True)
     cmd = [
         BIN / "lerobot-eval",
         f"--policy.path={checkpoint}",
+        *eval_flags(method_name, sensors),
         "--env.type=bimanual",
         f"--env.task={task}",
-        f"--env.difficulty={difficulty}",
+        f"--env.difficulty={difficulty_arg(protocol, task, difficulty)}",
         *sensor_args(protocol, "--env.", modalities),
         f"--eval.n_episodes={episodes}",
         "--eval.batch_size=1",
@@ -158,6 +178,8 @@ def evaluate(
         f"--policy.device={protocol['train']['device']}",
         f"--output_dir={out}",
     ]
+    if method.environment_state:
+        cmd.append("--env.environment_state=true")
     if e.get("episode_length"):
         cmd.append(f"--env.episode_length={e['episode_length']}")
     if settings:

@@ -1,46 +1,90 @@
-"""The compared methods: LeRobot baselines, HemiDiff single experts, Feature Concat, HemiDiff and its ablations."""
+"""The compared methods: LeRobot baselines, HemiDiff single experts, Feature Concat, HemiDiff and its ablations.
+
+A method either trains its own checkpoint or evaluates another method's checkpoint with inference-time flags
+(`evaluates`). HemiDiff's single experts, "w/o router" and "w/o coordination" are of the second kind: each expert
+of a HemiDiff checkpoint is trained by its own denoising loss only (the router's loss sees the experts detached,
+`HemiDiffPolicy.compute_losses`), so the checkpoint holds the single experts, and the router and the coordination
+energy act at sampling time. Disabling the other experts, fixing uniform weights or setting lambda to 0 at
+evaluation gives those rows on the same experts, and their comparison with HemiDiff is paired by construction.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 SENSORS = ("rgb", "pointcloud", "semantic", "tactile")
-"""Sensor modalities every HemiDiff-family multimodal method uses (the robot state is always an input)."""
+"""Sensor modalities a HemiDiff-family multimodal method may use (the robot state is always an input); a protocol
+picks its subset under `sensors.modalities`."""
 
 
 @dataclass(frozen=True)
 class Method:
-    """One row of the tables: a `lerobot-train --policy.type` plus its method-specific `--policy.*` flags."""
+    """One row of the tables: a `lerobot-train --policy.type` plus its method-specific `--policy.*` flags, or an
+    evaluation of another method's checkpoint."""
 
     label: str
     policy_type: str
-    flags: tuple[str, ...]
-    modalities: tuple[str, ...]
-    """Sensor modalities the trained policy reads (the evaluation env observes exactly these, plus what a
-    perturbation needs)."""
+    flags: tuple[str, ...] = ()
+    """Training flags (`--policy.*`); for a HemiDiff method `{modalities}` stands for the protocol's sensors."""
+    modalities: tuple[str, ...] | None = None
+    """Sensor modalities the policy reads (the evaluation env observes exactly these, plus what a perturbation
+    needs); None: the protocol's sensors."""
+    evaluates: str | None = None
+    """Name of the method whose checkpoint this row evaluates (None: it trains its own)."""
+    eval_flags: tuple[str, ...] = ()
+    """`--policy.*` overrides at evaluation; `{others}` stands for the protocol's sensors other than `modalities`."""
+    environment_state: bool = False
+    """The policy reads `observation.environment_state` (a copy of the robot state): LeRobot diffusion on the state."""
 
 
-def _hemidiff(label: str, modalities: tuple[str, ...], *flags: str) -> Method:
-    return Method(label, "hemidiff", (f"--policy.modalities=[{','.join(modalities)}]", *flags), modalities)
+def _single_expert(m: str) -> Method:
+    return Method(
+        f"single expert: {m} (DP analog)",
+        "hemidiff",
+        modalities=(m,),
+        evaluates="hemidiff",
+        eval_flags=("--policy.disabled_modalities=[{others}]", "--policy.coordination_lambda=0"),
+    )
 
 
 METHODS: dict[str, Method] = {
-    "diffusion": Method("DP (LeRobot diffusion, RGB)", "diffusion", (), ("rgb",)),
-    "act": Method("ACT (LeRobot, RGB)", "act", (), ("rgb",)),
-    "vqbet": Method("VQ-BeT (LeRobot, RGB)", "vqbet", (), ("rgb",)),
-    **{
-        f"expert_{m}": _hemidiff(f"single expert: {m} (DP analog)", (m,), "--policy.coordination_lambda=0")
-        for m in SENSORS
-    },
-    "feature_concat": _hemidiff(
-        "Feature Concat", SENSORS, "--policy.feature_concat=true", "--policy.coordination_lambda=0"
+    "diffusion_blind": Method("DP (LeRobot diffusion, state only)", "diffusion", modalities=(), environment_state=True),
+    "diffusion": Method("DP (LeRobot diffusion, RGB)", "diffusion", modalities=("rgb",)),
+    "act": Method("ACT (LeRobot, RGB)", "act", modalities=("rgb",)),
+    "vqbet": Method("VQ-BeT (LeRobot, RGB)", "vqbet", modalities=("rgb",)),
+    **{f"expert_{m}": _single_expert(m) for m in SENSORS},
+    "feature_concat": Method(
+        "Feature Concat", "hemidiff", ("--policy.modalities=[{modalities}]", "--policy.feature_concat=true")
     ),
-    "hemidiff": _hemidiff("HemiDiff (full)", SENSORS),
-    "no_router": _hemidiff("w/o asymmetric router", SENSORS, "--policy.router_mode=uniform"),
-    "no_coordination": _hemidiff("w/o coordination energy", SENSORS, "--policy.coordination_lambda=0"),
-    "no_experts": _hemidiff("w/o modality experts", SENSORS, "--policy.feature_concat=true"),
+    "hemidiff": Method("HemiDiff (full)", "hemidiff", ("--policy.modalities=[{modalities}]",)),
+    "no_router": Method(
+        "w/o asymmetric router (uniform weights)", "hemidiff", evaluates="hemidiff",
+        eval_flags=("--policy.router_mode=uniform",),
+    ),
+    "no_coordination": Method(
+        "w/o coordination energy (lambda 0)", "hemidiff", evaluates="hemidiff",
+        eval_flags=("--policy.coordination_lambda=0",),
+    ),
 }
-"""Method name (as on the command line) -> definition; the order is the tables' row order."""
+"""Method name (as on the command line) -> definition; the order is the tables' row order. Feature Concat is
+evaluated without coordination guidance, as the paper's baseline."""
 
 SINGLE_EXPERTS = tuple(f"expert_{m}" for m in SENSORS)
 """The single-modality rows the 'best single expert' target compares with."""
+
+
+def trained_by(name: str) -> str:
+    """The method whose training produces the checkpoint `name` is evaluated on."""
+    return METHODS[name].evaluates or name
+
+
+def modalities_of(name: str, sensors: tuple[str, ...]) -> tuple[str, ...]:
+    """The sensor modalities method `name` reads under a protocol whose sensors are `sensors`."""
+    own = METHODS[name].modalities
+    return tuple(sensors) if own is None else tuple(m for m in sensors if m in own)
+
+
+def eval_flags(name: str, sensors: tuple[str, ...]) -> list[str]:
+    """Method `name`'s evaluation-time `--policy.*` overrides under a protocol whose sensors are `sensors`."""
+    others = ",".join(m for m in sensors if m not in modalities_of(name, sensors))
+    return [f.format(others=others) for f in METHODS[name].eval_flags]

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
+
 from .methods import METHODS, SINGLE_EXPERTS
+from .stats import mcnemar_exact
 
 TARGETS = {"over_best_single_expert": 0.10, "over_feature_concat": 0.08, "failed_modality_loss_ratio": 0.5}
 """HemiDiff full >= best single expert + 10 points and >= Feature Concat + 8; under a failed modality it loses at
@@ -26,8 +29,8 @@ def mean_success(results: dict, method: str) -> float | None:
 def targets(results: dict) -> list[dict]:
     """Each paper-claim target: what it compares, the measured values and whether it holds (None: not measured)."""
     hemi = mean_success(results, "hemidiff")
-    singles = {m: mean_success(results, m) for m in SINGLE_EXPERTS if mean_success(results, m) is not None}
-    best = max(singles, key=singles.get) if singles else None
+    best = best_single_expert(results)
+    singles = {best: mean_success(results, best)} if best else {}
     concat = mean_success(results, "feature_concat")
     rows = [
         {
@@ -64,6 +67,29 @@ def targets(results: dict) -> list[dict]:
                     "holds": holds,
                 }
             )
+    return rows
+
+
+def best_single_expert(results: dict) -> str | None:
+    """The single-expert row with the highest mean success over the tasks (None if none has every task)."""
+    singles = {m: mean_success(results, m) for m in SINGLE_EXPERTS if mean_success(results, m) is not None}
+    return max(singles, key=singles.get) if singles else None
+
+
+def paired(results: dict) -> list[dict]:
+    """HemiDiff against the best single expert and against Feature Concat on the same seeds: per task and pooled
+    over the tasks, the episodes only HemiDiff solved, only the other solved, and the exact McNemar p-value."""
+    rows = []
+    hemi = results["cells"].get("hemidiff", {})
+    for other in (best_single_expert(results), "feature_concat"):
+        cells = results["cells"].get(other, {}) if other else {}
+        tasks = [t for t in results["tasks"] if t in hemi and t in cells and hemi[t]["seeds"] == cells[t]["seeds"]]
+        groups = [(t, [t]) for t in tasks] + ([("all tasks", tasks)] if len(tasks) > 1 else [])
+        for label, group in groups:
+            a = [x for t in group for x in hemi[t]["per_episode"]]
+            b = [x for t in group for x in cells[t]["per_episode"]]
+            rows.append({"other": other, "tasks": label, "hemidiff": sum(a) / len(a), "reference": sum(b) / len(b),
+                         "n": len(a), **mcnemar_exact(a, b)})
     return rows
 
 
@@ -124,6 +150,20 @@ def markdown(results: dict) -> str:
                     + " | ".join(_cell(rob.get(m, {}).get(task, {}).get(x)) for x in perts)
                     + " |"
                 )
+    pairs = paired(results)
+    if pairs:
+        out += [
+            "",
+            "## Paired comparisons (same seeds, exact McNemar test)",
+            "",
+            "| HemiDiff vs | tasks | HemiDiff (%) | other (%) | episodes | only HemiDiff | only other | p |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
+        for r in pairs:
+            out.append(
+                f"| {METHODS[r['other']].label} | {r['tasks']} | {_pct(r['hemidiff'])} | {_pct(r['reference'])} | "
+                f"{r['n']} | {r['a_only']} | {r['b_only']} | {r['p_value']:.3g} |"
+            )
     rows = targets(results)
     out += ["", "## Targets", "", "| target | HemiDiff | reference | holds |", "|---|---|---|---|"]
     for r in rows:
@@ -166,26 +206,37 @@ def markdown(results: dict) -> str:
 
 
 def calibration_markdown(calibration: dict) -> str:
-    """The calibration runs (LeRobot diffusion per task and setting) and the setting chosen per task."""
+    """The calibration runs (LeRobot diffusion blind and with RGB, per task and setting) and the setting chosen."""
     low, high = calibration["target"]
+    blind, rgb = calibration["methods"]
     out = [
         f"# Calibration of the `{calibration['protocol']}` protocol",
         "",
         (
-            f"LeRobot `diffusion` (RGB) per task; a setting is chosen when its success is in [{100 * low:.0f}%, "
-            f"{100 * high:.0f}%] (the grid is tried in order, cheapest first), else the one closest to the middle."
+            f"Per task and setting: LeRobot `diffusion` on the state only ({METHODS[blind].label}) and with the "
+            f"camera ({METHODS[rgb].label}), same demos and evaluation seeds. A setting is chosen when the blind "
+            f"policy scores at most {100 * calibration['blind_max']:.0f}% and the camera policy "
+            f"{100 * low:.0f}-{100 * high:.0f}% (the grid is tried in order), else the closest one. Generated from "
+            "`calibration.json`."
         ),
         "",
-        "| task | difficulty | demos | steps | success [95% CI] | train s | chosen |",
-        "|---|---|---|---|---|---|---|",
+        "| task | difficulty | demos | steps | blind [95% CI] | RGB [95% CI] | train s (blind, RGB) | chosen |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    difficulties = calibration.get("difficulties", {})
     for task, runs in calibration["runs"].items():
         chosen = calibration["chosen"].get(task, {})
         for key, r in runs.items():
             s = r["setting"]
             mark = ("yes" if chosen.get("in_target") else "yes (out of target)") if chosen.get("key") == key else ""
+            seconds = ", ".join(
+                "—" if m not in r else "earlier" if r[m]["train_seconds"] is None else f"{r[m]['train_seconds']:.0f}"
+                for m in (blind, rgb)
+            )
+            named = difficulties.get(s["difficulty"], {}).get(task)
+            level = s["difficulty"] + (f" `{json.dumps(named)}`" if named else "")
             out.append(
-                f"| {task} | {s['difficulty']} | {s['demos']} | {s['steps']} | {_cell(r)} | "
-                f"{'earlier' if r['train_seconds'] is None else r['train_seconds']} | {mark} |"
+                f"| {task} | {level} | {s['demos']} | {s['steps']} | {_cell(r.get(blind))} | {_cell(r.get(rgb))} | "
+                f"{seconds} | {mark} |"
             )
     return "\n".join(out) + "\n"
