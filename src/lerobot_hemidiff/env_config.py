@@ -62,6 +62,14 @@ class BimanualEnvConfig(EnvConfig):
     render_size: list[int] = field(default_factory=lambda: list(constants.RENDER_SIZE))
     """(height, width) of ``env.render()``, the evaluation videos' frames: a render camera of its own, so the
     observed images keep ``image_size``."""
+    dino_projection: str | None = None
+    """With ``dino`` in ``modalities``: the training dataset's root (or its ``meta/dino_projection.safetensors``),
+    whose PCA projection turns DINO point features into ``observation.semantic``."""
+    dino_weights: str | None = None
+    """DINOv2 weights (a local directory or hub id); ``None``: the ones the projection was fitted with. Weights
+    other than those raise ``DinoMismatchError``."""
+    dino_allow_download: bool = False
+    """Let a hub id download; by default weights are read from a directory or the local Hugging Face cache only."""
     environment_state: bool = False
     """Also observe ``observation.environment_state``, a copy of the robot state: what LeRobot's ``diffusion`` needs
     to run on the state alone (the blind baseline; the dataset needs it too: ``hemidiff-demos --environment-state``)."""
@@ -71,15 +79,16 @@ class BimanualEnvConfig(EnvConfig):
     def __post_init__(self):
         from gym_bimanual.sensors import MODALITIES, SensorConfig, observation_space
 
-        unknown = [m for m in self.modalities if m not in MODALITIES]
+        unknown = [m for m in self.modalities if m not in (*MODALITIES, "dino")]
         if unknown:
-            raise ValueError(f"unknown modalities {unknown}; choose from {list(MODALITIES)}")
+            raise ValueError(f"unknown modalities {unknown}; choose from {[*MODALITIES, 'dino']}")
+        dino_channels = self._dino_channels()
         if self.fps <= 0:
             raise ValueError(f"fps must be positive, got {self.fps}")
         sensor_config = SensorConfig(
             cameras=tuple(self.cameras),
             image_size=tuple(self.image_size),
-            modalities=tuple(self.modalities),
+            modalities=tuple(m for m in self.modalities if m != "dino"),
             num_points=self.num_points,
             **({"workspace_box": self.workspace_box} if self.workspace_box is not None else {}),
         )
@@ -99,13 +108,55 @@ class BimanualEnvConfig(EnvConfig):
             else:
                 self.features[name] = PolicyFeature(type=FeatureType.STATE, shape=space.shape)
                 self.features_map[name] = f"{OBS_STR}.{name}"
+        if dino_channels is not None:
+            shape = (self.num_points, 3 + dino_channels)
+            self.features["semantic"] = PolicyFeature(type=FeatureType.STATE, shape=shape)
+            self.features_map["semantic"] = f"{OBS_STR}.semantic"
+
+    def _dino_channels(self) -> int | None:
+        """C of the DINO projection when ``dino`` is observed (checks the projection is there), else None."""
+        if "dino" not in self.modalities:
+            return None
+        from lerobot_hemidiff.perception import dino
+
+        dino.env_modalities(self.modalities)  # dino and semantic together raise
+        if self.dino_projection is None:
+            raise ValueError(
+                "--env.modalities has dino: set --env.dino_projection to the training dataset's root (it holds "
+                f"{dino.PROJECTION_FILE})"
+            )
+        return dino.Projection.load(self.dino_projection).channels
+
+    def create_envs(self, n_envs: int, use_async_envs: bool = False):
+        """LeRobot's vector envs; with ``dino`` each env is wrapped in ``DinoPointFeatures`` (the dataset's
+        projection, checked against the weights)."""
+        if "dino" not in self.modalities:
+            return super().create_envs(n_envs, use_async_envs)
+        import gym_bimanual  # noqa: F401  (registers the tasks)
+        import gymnasium as gym
+        from gymnasium.vector import AutoresetMode
+
+        from lerobot_hemidiff.perception import dino
+
+        def make_one():
+            env = gym.make(self.gym_id, disable_env_checker=self.disable_env_checker, **self.gym_kwargs)
+            return dino.wrap(env, self.modalities, self.dino_weights, self.dino_projection,
+                             allow_download=self.dino_allow_download)
+
+        is_async = use_async_envs and n_envs > 1
+        env_cls = gym.vector.AsyncVectorEnv if is_async else gym.vector.SyncVectorEnv
+        extra = {"context": "forkserver"} if is_async else {}
+        vec = env_cls([make_one] * n_envs, autoreset_mode=AutoresetMode.SAME_STEP, **extra)
+        return {self.type: {0: vec}}
 
     @property
     def gym_kwargs(self) -> dict:
+        from lerobot_hemidiff.perception.dino import env_modalities
+
         kwargs = {
             "cameras": tuple(self.cameras),
             "image_size": tuple(self.image_size),
-            "modalities": tuple(self.modalities),
+            "modalities": env_modalities(self.modalities),
             "num_points": self.num_points,
             "control_hz": self.fps,
             "difficulty": self.difficulty,

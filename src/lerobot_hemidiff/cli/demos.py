@@ -10,6 +10,11 @@ stops when the dataset holds ``--episodes`` episodes (or after ``--max-attempts`
 ``--root`` appends, skipping seeds already saved or discarded; an interrupted run leaves the saved episodes
 intact (``lerobot_hemidiff.dataset_writer``). Nothing is pushed to the Hub. ``--modalities`` with no values
 records the robot state only.
+
+``--modalities ... dino --dino-weights DIR_OR_HUB_ID`` records ``observation.semantic`` from DINOv2 point features
+(``lerobot_hemidiff.perception.dino``) instead of the simulator's segmentation: a new root first gets its PCA
+projection, fitted on the first frame of the first 10 seeds and stored as ``meta/dino_projection.safetensors``; a
+root that has one reuses it (other weights raise). The summary reports the network's cost per camera frame.
 """
 
 from __future__ import annotations
@@ -73,6 +78,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         action="store_true",
         help="also save episodes where the expert failed",
     )
+    p.add_argument(
+        "--dino-weights",
+        default=None,
+        help="with --modalities ... dino: DINOv2 weights, a local directory or hub id (default: those of the root's "
+        "projection)",
+    )
+    p.add_argument("--dino-channels", type=int, default=3, help="PCA channels per point kept from the DINO features")
+    p.add_argument(
+        "--dino-allow-download", action="store_true", help="let a hub id download (default: local cache only)"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the first attempt")
     p.add_argument(
         "--max-attempts",
@@ -95,10 +110,12 @@ def make_env(args: argparse.Namespace):
     if env_id not in gym.registry:
         known = [f"{t}-v0" for t in gym_bimanual.TASKS]
         raise SystemExit(f"hemidiff-demos: unknown task {args.task!r}; known tasks: {known}")
+    from lerobot_hemidiff.perception import dino
+
     difficulty = json.loads(args.difficulty) if args.difficulty.lstrip().startswith("{") else args.difficulty
-    return gym.make(
+    env = gym.make(
         env_id,
-        **({"modalities": tuple(args.modalities)} if args.modalities is not None else {}),
+        **({"modalities": dino.env_modalities(args.modalities)} if args.modalities is not None else {}),
         cameras=tuple(args.cameras),
         image_size=tuple(args.image_size),
         num_points=args.num_points,
@@ -107,6 +124,8 @@ def make_env(args: argparse.Namespace):
         **({"workspace_box": (tuple(args.workspace_box[:3]), tuple(args.workspace_box[3:]))} if args.workspace_box else {}),
         difficulty=difficulty,
     )
+    modalities = args.modalities or ()
+    return dino.wrap(env, modalities, args.dino_weights, args.root, args.dino_channels, args.dino_allow_download)
 
 
 def record_episode(env, writer, seed: int, task: str) -> dict:
@@ -139,6 +158,11 @@ def run(args: argparse.Namespace) -> dict:
     task = env.unwrapped.task_description
     repo_id = args.repo_id or f"local/{args.task.removeprefix('gym_bimanual/')}"
     writer = DemoWriter(args.root, repo_id, env)
+    features = env if "dino" in (args.modalities or ()) else None
+    if features is not None and features.projection is None:
+        from lerobot_hemidiff.perception.dino import FIT_SEEDS, PROJECTION_FILE
+
+        writer.add_file(PROJECTION_FILE, features.fit_projection(range(args.seed, args.seed + FIT_SEEDS)).save)
     done = {i["seed"] for i in writer.saved_info + writer.discarded_info if "seed" in i}
     max_attempts = args.max_attempts or 3 * args.episodes
     start = time.perf_counter()
@@ -179,6 +203,7 @@ def run(args: argparse.Namespace) -> dict:
         "expert_success_rate": round(successes / attempts, 3) if attempts else None,
         "seconds": round(elapsed, 2),
         "episodes_per_minute": round(60 * saved / elapsed, 2) if elapsed > 0 else None,
+        **({"dino": features.cost()} if features is not None else {}),
     }
 
 

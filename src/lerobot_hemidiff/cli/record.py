@@ -96,6 +96,13 @@ class RecordConfig:
     """`keyboard` (keys in this terminal) or `auto` (start at once, save when the env ends the episode)."""
     save_failed: bool = False
     """With auto controls: also keep episodes whose final info has is_success False."""
+    dino_weights: str | None = None
+    """With `dino` in `modalities`: DINOv2 weights, a local directory or hub id (default: those of the root's
+    projection; a new root fits one on the first frame of the next 10 seeds, `lerobot_hemidiff.perception.dino`)."""
+    dino_channels: int = 3
+    """PCA channels per point kept from the DINO features."""
+    dino_allow_download: bool = False
+    """Let a hub id download (default: the local Hugging Face cache only)."""
 
     def __post_init__(self) -> None:
         if self.controls not in ("keyboard", "auto"):
@@ -320,9 +327,12 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
     import gym_bimanual  # noqa: F401  (registers the tasks)
     import gymnasium as gym
 
+    from lerobot_hemidiff.perception import dino
+
+    modalities = cfg.modalities or ()
     env = gym.make(
         cfg.env_id,
-        **({"modalities": tuple(cfg.modalities)} if cfg.modalities is not None else {}),
+        **({"modalities": dino.env_modalities(cfg.modalities)} if cfg.modalities is not None else {}),
         cameras=tuple(cfg.cameras),
         image_size=tuple(cfg.image_size),
         num_points=cfg.num_points,
@@ -330,7 +340,12 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
     )
     max_steps = cfg.max_steps or env.spec.max_episode_steps
     task = cfg.task or env.unwrapped.task_description
+    env = dino.wrap(env, modalities, cfg.dino_weights, cfg.root, cfg.dino_channels, cfg.dino_allow_download)
     writer = DemoWriter(cfg.root, cfg.repo_id, env)  # rolls back a save that a previous run did not finish
+    attempt = len(writer.saved_info) + len(writer.discarded_info)
+    if "dino" in modalities and env.projection is None:
+        fit_seeds = range(cfg.seed + attempt, cfg.seed + attempt + dino.FIT_SEEDS)
+        writer.add_file(dino.PROJECTION_FILE, env.fit_projection(fit_seeds).save)
     calibration_dir = tempfile.TemporaryDirectory(prefix="virtual_gello_") if cfg.teleop is None else None
     teleop, operator, virtual = make_leader(cfg, env, calibration_dir)  # may prompt: before the terminal goes raw
     if controls is None:
@@ -338,7 +353,6 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
     fps = None if virtual is not None else env.unwrapped.control_hz
 
     saved = 0
-    attempt = len(writer.saved_info) + len(writer.discarded_info)
     try:
         while saved < cfg.num_episodes:
             command = controls.poll(recording=False)
@@ -377,6 +391,8 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
         if calibration_dir is not None:
             calibration_dir.cleanup()
         env.close()
+    if "dino" in modalities:
+        print(env.cost(), flush=True)
     return saved
 
 
