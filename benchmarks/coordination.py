@@ -2,16 +2,20 @@
 
 Run from the repository root (each stage is resumable; results merge into one file):
 
-    .venv/bin/python benchmarks/coordination.py fk          # FK, FK+backward, one guide step: batch 64 x horizon 16
-    .venv/bin/python benchmarks/coordination.py synthetic   # guided vs unguided sampling with a zero-noise model
-    .venv/bin/python benchmarks/coordination.py policy      # LiftTray + Handover: demos -> lerobot-train -> eval per lambda
+    .venv/bin/python -m benchmarks.coordination fk          # FK, FK+backward, one guide step: batch 64 x horizon 16
+    .venv/bin/python -m benchmarks.coordination synthetic   # guided vs unguided sampling with a zero-noise model
+    .venv/bin/python -m benchmarks.coordination policy      # LiftTray + Handover: demos -> lerobot-train -> eval per lambda
+    .venv/bin/python -m benchmarks.coordination policy --tasks LiftTray --episodes 2 --steps 4 --eval-episodes 1 \
+        --lambdas 0 --workdir /tmp/c --results /tmp/c       # a tiny trial of the whole chain
 
-Writes ``benchmarks/results/coordination.json`` and ``.md``. The ``policy`` stage records scripted demos with
+Each stage writes its section (``fk``, ``synthetic``, ``policy``) of ``benchmarks/results/coordination/``
+(``results.json``, ``report.md``). The ``policy`` stage records scripted demos with
 ``hemidiff-demos``, trains one HemiDiff per task with ``lerobot-train --policy.type=hemidiff`` (skipped when the
 checkpoint exists), then evaluates the same checkpoint for every ``coordination_lambda`` through LeRobot's own
-evaluation rollout on ``--env.type=bimanual``, recording success, the mean executed relative TCP pose error
-against the demonstrations' time-indexed reference (from their ``observation.state``, window 5), and the time per
-action chunk (the extra cost of guidance is the difference to lambda = 0). Each evaluation episode seeds torch
+evaluation rollout on ``--env.type=bimanual`` (``benchmarks.rollout``), recording success, the mean executed
+relative TCP pose error against the demonstrations' time-indexed reference (from their ``observation.state``, window
+5), and the time per action chunk (the policy's own ``last_info["chunk_seconds"]``; the extra cost of guidance is the
+difference to lambda = 0). Each evaluation episode seeds torch
 with its environment seed, so every lambda starts from the same diffusion noise. ``--last-k-steps k`` guides only
 the last k reverse steps (the policy's default is 10; this script's default guides every step, the paper's scheme).
 A finished (task, lambda, guided steps) entry is not recomputed.
@@ -22,9 +26,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import os
-import platform
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -32,6 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from benchmarks import provenance, rollout, runner, schema
 from lerobot_hemidiff.cli import quickstart
 from lerobot_hemidiff.coordination import (
     DEFAULT_LEFT_ARM,
@@ -45,9 +47,33 @@ from lerobot_hemidiff.coordination import (
     relative_pose_errors,
 )
 
-RESULTS = Path(__file__).parent / "results" / "coordination"
-BIN = Path(sys.executable).parent
-MACHINE = f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU"
+SUITE = "coordination"
+TITLE = "Coordination energy expert"
+FK_COLUMNS = [schema.column("fk_ms", "FK", "{fk_ms:.2f} ms"),
+              schema.column("fk_backward_ms", "FK + backward", "{fk_backward_ms:.2f} ms"),
+              schema.column("guide_step_ms", "one guide step (energy + gradient)", "{guide_step_ms:.2f} ms")]
+SYNTHETIC_COLUMNS = [
+    schema.column("scheduler"), schema.column("lambda"),
+    schema.column("translation_error_cm", "translation error (cm)", "{translation_error_cm:.2f}"),
+    schema.column("rotation_error_rad", "rotation error (rad)", "{rotation_error_rad:.3f}"),
+    schema.column("energy", fmt="{energy:.1f}"),
+    schema.column("sampling_loop_ms_per_chunk", "loop ms / chunk", "{sampling_loop_ms_per_chunk:.1f}"),
+]
+POLICY_COLUMNS = [
+    schema.column("task"), schema.column("lambda"), schema.column("guided", "guided steps"),
+    schema.column("success_rate", "success", "{success_rate:.2f} ({successes}/{episodes})"),
+    schema.column("executed_translation_error_cm", "executed translation error (cm)",
+                  "{executed_translation_error_cm:.2f}"),
+    schema.column("executed_rotation_error_rad", "executed rotation error (rad)", "{executed_rotation_error_rad:.3f}"),
+    schema.column("chunk_ms", "ms / chunk", "{chunk_ms:.0f}"),
+]
+POLICY_DESCRIPTION = (
+    "Guided steps: `all` = every reverse step (`coordination_last_k_steps=None`, the paper's scheme), `last k` = only "
+    "the k least noisy of DDPM's 100 (the policy's default is k = 10). Each episode seeds torch with its environment "
+    "seed (the same noise for every row); ms / chunk is the mean time of one `predict_action_chunk` in the closed "
+    "loop. Executed error: the mean over each episode's steps of the relative TCP pose (from `observation.state`) "
+    "against the demonstrations' time-indexed reference. Each row records the command that measured it."
+)
 
 
 def _kinematics() -> BimanualKinematics:
@@ -123,7 +149,7 @@ def _sample(scheduler, steps: int, noise: torch.Tensor, guide=None) -> torch.Ten
     return x
 
 
-def stage_synthetic(lambdas: list[float], batch: int) -> dict:
+def stage_synthetic(lambdas: list[float], batch: int) -> list[dict]:
     """Final relative-pose error after DDPM-100 / DDIM-10 sampling with a zero-noise model, per lambda, and the
     guidance's time per chunk (batch 1, horizon 16)."""
     from diffusers import DDIMScheduler, DDPMScheduler
@@ -158,12 +184,11 @@ def stage_synthetic(lambdas: list[float], batch: int) -> dict:
                 "sampling_loop_ms_per_chunk": chunk_ms,
             })
             print(json.dumps(rows[-1]), flush=True)
-    return {"batch": batch, "horizon": 16, "model": "zero noise prediction (eps = 0)", "rows": rows}
+    return rows
 
 
-def _run(cmd: list) -> None:
-    print("$", " ".join(map(str, cmd)), flush=True)
-    subprocess.run([str(c) for c in cmd], check=True)
+def _run(cmd: list, log: Path) -> None:
+    runner.run(cmd, log=log, echo=True)
 
 
 def _main_job_args(task: str, args, workdir: Path) -> argparse.Namespace:
@@ -182,21 +207,15 @@ def _train(task: str, args, workdir: Path) -> tuple[Path, Path, object]:
     job = _main_job_args(task, args, workdir)
     data, train_dir = job.workdir / "data", job.workdir / "train"
     modalities = quickstart.sensor_modalities(job)
-    _run(quickstart.demo_command(job, data, modalities))
+    _run(quickstart.demo_command(job, data, modalities), job.workdir / "demos.log")
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     if not (checkpoint / "model.safetensors").exists():
-        _run(quickstart.train_command(job, data, train_dir, modalities))
+        _run(quickstart.train_command(job, data, train_dir, modalities), job.workdir / "train.log")
     return data, checkpoint, job
 
 
 def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) -> dict:
     """Success, executed relative-pose error vs the demonstrations and chunk time for one lambda."""
-    from lerobot.configs.policies import PreTrainedConfig
-    from lerobot.envs.factory import make_env, make_env_pre_post_processors
-    from lerobot.envs.utils import close_envs
-    from lerobot.policies.factory import make_policy, make_pre_post_processors
-    from lerobot.scripts.lerobot_eval import rollout
-
     from lerobot_hemidiff.env_config import BimanualEnvConfig
 
     box = job.workspace_box
@@ -205,58 +224,34 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) ->
         task=f"{task}-v0", difficulty=difficulty, modalities=quickstart.sensor_modalities(job),
         num_points=job.num_points, workspace_box=[list(box[:3]), list(box[3:])],
     )
-    policy_cfg = PreTrainedConfig.from_pretrained(checkpoint)
-    if not hasattr(policy_cfg, "coordination_lambda"):
-        raise SystemExit(f"{type(policy_cfg).__name__} has no `coordination_lambda` field: the policy does not wire guidance yet")
-    policy_cfg.pretrained_path = checkpoint
-    policy_cfg.device = "cpu"
-    policy_cfg.coordination_lambda = lam
-    policy_cfg.coordination_last_k_steps = args.last_k_steps
-    policy = make_policy(cfg=policy_cfg, env_cfg=env_cfg).eval()
-    preprocessor, postprocessor = make_pre_post_processors(
-        policy_cfg=policy_cfg, pretrained_path=checkpoint, preprocessor_overrides={"device_processor": {"device": "cpu"}}
-    )
-    env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
-    chunk_times = []
-    predict = policy.predict_action_chunk
-
-    def timed_predict(*a, **k):
-        start = time.perf_counter()
-        out = predict(*a, **k)
-        chunk_times.append(time.perf_counter() - start)
-        return out
-
-    policy.predict_action_chunk = timed_predict
+    setup = rollout.load(env_cfg, checkpoint, coordination_lambda=lam, coordination_last_k_steps=args.last_k_steps)
     kinematics = _kinematics()
     _, demo_states = load_episodes(data)
     reference = DemonstrationReference.from_episodes(kinematics, demo_states, window=5)
-    envs = make_env(env_cfg, n_envs=1)
-    env = next(iter(next(iter(envs.values())).values()))
-    successes, translation, rotation = [], [], []
-    for seed in range(args.eval_seed, args.eval_seed + args.eval_episodes):
-        torch.manual_seed(seed)  # the same diffusion noise per episode for every lambda (common random numbers)
-        with torch.no_grad():
-            out = rollout(env, policy, env_pre, env_post, preprocessor, postprocessor, seeds=[seed], return_observations=True)
-        done = out["done"][0].numpy()
-        steps = int(np.argmax(done)) + 1 if done.any() else len(done)
-        states = out["observation"]["observation.state"][0, :steps]
-        t_ref, R_ref = reference.at_steps(torch.arange(steps))
+    successes, translation, rotation, chunk_seconds = [], [], [], []
+    seeds = list(range(args.eval_seed, args.eval_seed + args.eval_episodes))
+    for seed in seeds:
+        episode = rollout.episode(setup, seed, return_observations=True)
+        states = episode.observations["observation.state"]
+        t_ref, R_ref = reference.at_steps(torch.arange(episode.steps))
         t_err, r_err = relative_pose_errors(kinematics.relative_pose(states), t_ref, R_ref)
-        successes.append(bool(out["success"][0].any()))
+        successes.append(episode.success)
         translation.append(float(t_err.mean()))
         rotation.append(float(r_err.mean()))
-    close_envs(envs)
+        chunk_seconds += [chunk["chunk_seconds"] for chunk in episode.chunks]
+    setup.close()
     return {
+        "task": task,
         "lambda": lam,
         "last_k_steps": args.last_k_steps,
         "episodes": args.eval_episodes,
         "success_rate": float(np.mean(successes)),
         "executed_translation_error_cm": 100 * float(np.mean(translation)),
         "executed_rotation_error_rad": float(np.mean(rotation)),
-        "chunk_ms": 1e3 * float(np.mean(chunk_times)),
-        "chunks": len(chunk_times),
+        "chunk_ms": 1e3 * float(np.mean(chunk_seconds)),
+        "chunks": len(chunk_seconds),
         "per_episode": {
-            "seed": list(range(args.eval_seed, args.eval_seed + args.eval_episodes)),
+            "seed": seeds,
             "success": successes,
             "executed_translation_error_cm": [100 * t for t in translation],
             "executed_rotation_error_rad": rotation,
@@ -264,100 +259,51 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) ->
     }
 
 
-def stage_policy(args, results: dict) -> None:
-    policy_results = results.setdefault("policy", {"config": {}, "tasks": {}})
+def row_key(row: dict) -> str:
+    """A policy row's identity: task, lambda and guided steps (a finished one is not recomputed)."""
+    k = row.get("last_k_steps")
+    return f"{row['task']}|{float(row['lambda'])}" + ("" if k is None else f", last {k}")
+
+
+def policy_section(rows: list[dict], prov: dict, settings: dict, notes: list[str] = ()) -> dict:
+    for row in rows:
+        row["guided"] = _guided_steps(row)
+        row["successes"] = round(row["success_rate"] * row["episodes"])
+    return schema.section("policy", "Trained policies", POLICY_COLUMNS, rows, provenance=prov, settings=settings,
+                          description=POLICY_DESCRIPTION, notes=notes)
+
+
+def stage_policy(args, run: provenance.Run) -> None:
+    existing = args.results / "results.json"
+    old = schema.load(existing) if existing.exists() else None
+    previous = next((s for s in old["sections"] if s["name"] == "policy"), None) if old else None
+    rows = {row_key(r): r for r in previous["rows"]} if previous else {}
+    settings = previous["settings"] if previous else {"tasks": {}}
     for task in args.tasks:
         data, checkpoint, job = _train(task, args, args.workdir.resolve())
-        policy_results["config"][task] = {
+        settings["tasks"][task] = {
             **{k: getattr(job, k) for k in ("difficulty", "episodes", "modalities", "num_points", "workspace_box",
                                              "steps", "batch_size", "down_dims", "seed")},
             **{k: getattr(args, k) for k in ("eval_episodes", "eval_seed", "threads")},
         }
-        commands = policy_results.setdefault("commands", {}).setdefault(task, [])
-        if args.command not in commands:
-            commands.append(args.command)
-        rows = policy_results["tasks"].setdefault(task, {})
         for lam in args.lambdas:
-            key = str(lam) if args.last_k_steps is None else f"{lam}, last {args.last_k_steps}"
+            key = row_key({"task": task, "lambda": lam, "last_k_steps": args.last_k_steps})
             if key in rows:
                 continue
-            rows[key] = _evaluate(task, checkpoint, data, lam, args, job)
-            print(task, key, json.dumps(rows[key]), flush=True)
-            write(results)  # resumable: every finished (task, lambda, guided steps) is kept
+            rows[key] = {**_evaluate(task, checkpoint, data, lam, args, job), "command": run.command}
+            print(key, json.dumps(rows[key]), flush=True)
+            # resumable: every finished (task, lambda, guided steps) is kept
+            sec = policy_section(list(rows.values()), run.finish(), settings, previous["notes"] if previous else [])
+            schema.merge(args.results, SUITE, TITLE, sec)
 
 
-def write(results: dict) -> None:
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.with_suffix(".json").write_text(json.dumps(results, indent=2) + "\n")
-    lines = ["# Coordination energy expert", "", f"Machine: {results['meta']['machine']}.", ""]
-    if "fk" in results:
-        fk = results["fk"]
-        lines += [
-            f"## FK cost (`{fk['command']}`)", "",
-            (
-                f"Batch {fk['batch']} x horizon {fk['horizon']} (both arms), median of {fk['repeats']}, "
-                f"{fk['torch_threads']} torch thread(s):"
-            ),
-            "",
-            "| FK | FK + backward | one guide step (energy + gradient) |", "|---|---|---|",
-            f"| {fk['fk_ms']:.2f} ms | {fk['fk_backward_ms']:.2f} ms | {fk['guide_step_ms']:.2f} ms |", "",
-        ]
-    if "synthetic" in results:
-        syn = results["synthetic"]
-        lines += [
-            f"## Guidance with a zero-noise model (`{syn['command']}`)", "",
-            (
-                f"Synthetic demonstrations around the home pose; {syn['batch']} chunks of horizon {syn['horizon']}; "
-                "mean relative TCP pose error of the final samples against the reference; sampling-loop time per "
-                f"chunk (batch 1, {syn['torch_threads']} torch thread(s)) includes the guidance."
-            ),
-            "",
-            "| scheduler | lambda | translation error (cm) | rotation error (rad) | energy | loop ms / chunk |",
-            "|---|---|---|---|---|---|",
-        ]
-        lines += [
-            f"| {r['scheduler']} | {r['lambda']} | {r['translation_error_cm']:.2f} | {r['rotation_error_rad']:.3f} | "
-            f"{r['energy']:.1f} | {r['sampling_loop_ms_per_chunk']:.1f} |"
-            for r in syn["rows"]
-        ]
-        lines.append("")
-    if results.get("policy", {}).get("tasks"):
-        pol = results["policy"]
-        lines += [
-            "## Trained policies", "",
-            *[f"- {task}: " + "; ".join(f"`{c}`" for c in cmds) for task, cmds in pol.get("commands", {}).items()],
-            "", f"Settings: `{json.dumps(pol['config'])}`.", "",
-            (
-                "Guided steps: `all` = every reverse step (`coordination_last_k_steps=None`, the paper's scheme), "
-                "`last k` = only the k least noisy of DDPM's 100 (the policy's default is k = 10). Each episode seeds "
-                "torch with its environment seed (the same noise for every row); ms / chunk is the mean time of one "
-                "`predict_action_chunk` in the closed loop. Executed error: the mean over each episode's steps of the "
-                "relative TCP pose (from `observation.state`) against the demonstrations' time-indexed reference."
-            ),
-            "",
-            ("| task | lambda | guided steps | success | executed translation error (cm) | executed rotation error (rad) "
-             "| ms / chunk |"),
-            "|---|---|---|---|---|---|---|",
-        ]
-        for task, rows in pol["tasks"].items():
-            lines += [
-                f"| {task} | {r.get('lambda', key)} | {_guided_steps(r, key)} | "
-                f"{r['success_rate']:.2f} ({round(r['success_rate'] * r['episodes'])}/{r['episodes']}) | "
-                f"{r['executed_translation_error_cm']:.2f} | {r['executed_rotation_error_rad']:.3f} | "
-                f"{r['chunk_ms']:.0f} |"
-                for key, r in rows.items()
-            ]
-        lines += ["", *[f"- {note}" for note in pol.get("notes", [])], ""]
-    RESULTS.with_suffix(".md").write_text("\n".join(lines))
-
-
-def _guided_steps(row: dict, key: str) -> str:
-    if float(row.get("lambda", key)) == 0:
+def _guided_steps(row: dict) -> str:
+    if float(row["lambda"]) == 0:
         return "none"
     return "all" if row.get("last_k_steps") is None else f"last {row['last_k_steps']}"
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stage", choices=("fk", "synthetic", "policy"), help="which measurement to run")
     parser.add_argument("--repeats", type=int, default=50, help="fk: timing repeats (median reported)")
@@ -376,23 +322,29 @@ def main() -> None:
     parser.add_argument("--last-k-steps", type=int, default=None, help="policy: guide only the last k reverse steps "
                         "(`coordination_last_k_steps`; default: every step)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    args = parser.parse_args()
+    schema.add_results_argument(parser, SUITE)
+    args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    path = RESULTS.with_suffix(".json")
-    results = json.loads(path.read_text()) if path.exists() else {}
-    results["meta"] = {"machine": MACHINE}
-    command = args.command = " ".join(["python", "benchmarks/coordination.py", *sys.argv[1:]])
+    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
     if args.stage == "fk":
-        results["fk"] = {"command": command, "torch_threads": args.threads, **stage_fk(args.repeats)}
+        settings = {"batch": 64, "horizon": 16, "repeats": args.repeats, "torch_threads": args.threads}
+        sec = schema.section("fk", "FK cost", FK_COLUMNS, [stage_fk(args.repeats)], provenance=run.finish(),
+                             settings=settings, description="Both arms, median of the repeats.")
     elif args.stage == "synthetic":
-        results["synthetic"] = {
-            "command": command, "torch_threads": args.threads, **stage_synthetic(args.lambdas, args.batch)
-        }
+        settings = {"batch": args.batch, "horizon": 16, "model": "zero noise prediction (eps = 0)",
+                    "torch_threads": args.threads}
+        sec = synthetic_section(stage_synthetic(args.lambdas, args.batch), run.finish(), settings)
     else:
-        results.setdefault("policy", {"config": {}, "tasks": {}}).pop("command", None)
-        stage_policy(args, results)
-    write(results)
-    print(RESULTS.with_suffix(".md").read_text())
+        stage_policy(args, run)
+        return
+    schema.merge(args.results, SUITE, TITLE, sec)
+
+
+def synthetic_section(rows: list[dict], prov: dict, settings: dict) -> dict:
+    return schema.section(
+        "synthetic", "Guidance with a zero-noise model", SYNTHETIC_COLUMNS, rows, provenance=prov, settings=settings,
+        description="Synthetic demonstrations around the home pose; mean relative TCP pose error of the final samples "
+        "against the reference; the sampling-loop time per chunk (batch 1) includes the guidance.")
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """HemiDiff inference latency per action chunk and training throughput, side by side with lerobot's DiffusionPolicy.
 
-    .venv/bin/python benchmarks/latency.py --quick          # 20 timed runs per variant (the committed results)
-    .venv/bin/python benchmarks/latency.py --runs 40 --threads 1
-    .venv/bin/python benchmarks/latency.py --checkpoint PATH --dataset ROOT   # DDIM-k quality vs DDPM-100
+    .venv/bin/python -m benchmarks.latency --quick          # 20 timed runs per variant (the committed results)
+    .venv/bin/python -m benchmarks.latency --runs 40 --threads 1
+    .venv/bin/python -m benchmarks.latency --checkpoint PATH --dataset ROOT   # DDIM-k quality vs DDPM-100
+    .venv/bin/python -m benchmarks.latency --runs 2 --warmup 1 --schedules DDIM-10 --train-batch 2 --results /tmp/l
 
 One process; all variants built first, warmed up, then timed interleaved (A B C A B C ...); medians reported with
 `os.getloadavg()` before and after. Observations: one 96x128 RGB camera, 512-point cloud, 16x16x4 tactile pads,
@@ -13,15 +14,15 @@ looped experts (`HemiDiffModel.composed_noise`) and through `ExpertEnsemble` on 
 timed the policy's then-looped `predict_action_chunk`);
 3 experts with coordination guidance (a stand-in: `CoordinationGuidance.chunk_guide` on the packaged robot with a
 synthetic reference, passed to the reverse loop, every step guided, since the guide is not wired into the policy);
-DDPM-100 vs DDIM-10/16.
+DDPM-100 vs DDIM-10/16. Training variants: the policy's looped experts, and `HemiDiffModel.batch_experts` (the
+batched ensemble). Writes the sections `inference` and `training` (and `quality` with `--checkpoint`) of
+`benchmarks/results/latency/` (`results.json`, `report.md`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import re
 import statistics
 import sys
@@ -35,13 +36,15 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
 from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
 
+from benchmarks import provenance, schema
 from lerobot_hemidiff.composition import compose_noise
 from lerobot_hemidiff.configuration_hemidiff import ExpertSpec, HemiDiffConfig
 from lerobot_hemidiff.experts.ensemble import ExpertEnsemble
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
 from lerobot_hemidiff.sampling import make_noise_scheduler, reverse_diffusion
 
-RESULTS = Path(__file__).parent / "results"
+SUITE = "latency"
+TITLE = "HemiDiff latency per action chunk and training throughput, side by side with LeRobot's DiffusionPolicy"
 ACTION, STATE = "action", "observation.state"
 IMAGE = "observation.images.top"
 SHAPES = {
@@ -335,7 +338,7 @@ def training_variants(batch_size: int) -> dict[str, Callable]:
         looped = hemidiff_policy(n).train()
         variants[f"hemidiff-{n}-loop"] = step_fn(looped, data, True)
         batched = hemidiff_policy(n).train()
-        batched.model.expert_noise = ExpertEnsemble(batched.model.experts).noise  # the wiring, on this instance
+        batched.model.batch_experts = True
         variants[f"hemidiff-{n}-batched"] = step_fn(batched, data, True)
     return variants
 
@@ -472,61 +475,43 @@ def profile_steps(steps: int) -> str:
     return "\n".join(lines)
 
 
-def machine() -> str:
-    model = next(
-        (
-            line.split(":", 1)[1].strip()
-            for line in Path("/proc/cpuinfo").read_text().splitlines()
-            if line.startswith("model name")
-        ),
-        platform.processor(),
-    )
-    return f"{os.cpu_count()}-core CPU ({model}); see the load averages"
+def inference_section(result: dict, prov: dict, settings: dict) -> dict:
+    """One row per variant, one column per schedule: median ms per chunk (ratio to DP at that schedule)."""
+    rows = {}
+    for key, cell in result["inference"].items():
+        name, schedule = key.split("|")
+        row = rows.setdefault(name, {"variant": name, "cells": {}})
+        row["cells"][schedule] = cell
+        row[f"{schedule}_ms"], row[f"{schedule}_ratio"] = 1e3 * cell["median"], cell["ratio_to_dp"]
+    columns = [schema.column("variant")] + [
+        schema.column(f"{s}_ms", s, "{" + s + "_ms:.0f} ({" + s + "_ratio:.2f}x DP)") for s in settings["schedules"]]
+    notes = ["DDPM-100 / DDIM-k per chunk: " + ", ".join(f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()),
+             "Checks: " + json.dumps(result["meta"])]
+    return schema.section("inference", "Inference, ms per action chunk (batch 1)", columns, list(rows.values()),
+                          provenance=prov, settings=settings, notes=notes)
 
 
-def markdown(result: dict) -> str:
-    lines = [
-        f"# HemiDiff latency ({result['machine']})",
-        "",
-        (
-            f"Command: `{result['command']}`; torch {result['torch']}, {result['threads']} threads; "
-            f"medians of {result['runs']} interleaved runs after {result['warmup']} warm-up rounds; "
-            f"load average before {result['loadavg_before']}, after {result['loadavg_after']}."
-        ),
-        "",
-        "## Inference, ms per action chunk (batch 1)",
-        "",
-        "| variant | " + " | ".join(result["schedules"]) + " |",
-        "|---|" + "---|" * len(result["schedules"]),
-    ]
-    names = list(dict.fromkeys(k.split("|")[0] for k in result["inference"]))
-    for name in names:
-        cells = []
-        for s in result["schedules"]:
-            r = result["inference"].get(f"{name}|{s}")
-            cells.append(f"{r['median'] * 1e3:.0f} ({r['ratio_to_dp']:.2f}x DP)" if r else "-")
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "DDPM-100 / DDIM-k per chunk: " + ", ".join(f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()),
-        "",
-    ]
-    lines += [
-        (
-            f"## Training, samples/s (batch {result['train_batch']}, forward + backward + AdamW step, + EMA for "
-            "HemiDiff)"
-        ),
-        "",
-        "| variant | samples/s | ratio to DP | target 1/N |",
-        "|---|---|---|---|",
-    ]
-    for name, r in result["training"].items():
-        lines.append(f"| {name} | {r['samples_per_s']:.1f} | {r['ratio_to_dp']:.2f} | {r.get('target', '-')} |")
-    lines += ["", "Checks: " + json.dumps(result["meta"]), ""]
-    return "\n".join(lines)
+def training_section(result: dict, prov: dict, settings: dict) -> dict:
+    rows = [{"variant": name, **r} for name, r in result["training"].items()]
+    columns = [schema.column("variant"), schema.column("samples_per_s", "samples/s", "{samples_per_s:.1f}"),
+               schema.column("ratio_to_dp", "ratio to DP", "{ratio_to_dp:.2f}"), schema.column("target", "target 1/N")]
+    return schema.section(
+        "training", f"Training, samples/s (batch {settings['train_batch']}, forward + backward + AdamW step, + EMA for "
+        "HemiDiff)", columns, rows, provenance=prov, settings=settings)
 
 
-def main() -> None:
+def quality_section(quality: dict, prov: dict, settings: dict) -> dict:
+    rows = [{"schedule": s, **q} for s, q in quality.items()]
+    columns = [schema.column("schedule"), schema.column("to_dataset", "MSE to the dataset's actions", "{to_dataset:.3f}"),
+               schema.column("to_ddpm100", "MSE to the DDPM-100 chunk", "{to_ddpm100:.3f}")]
+    return schema.section(
+        "quality", "Open-loop action error of DDIM-k vs DDPM-100 on a trained checkpoint", columns, rows,
+        provenance=prov, settings=settings,
+        description="Mean squared error of the executed actions (normalised units) over dataset frames, the same "
+        "initial noise for every schedule.")
+
+
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument(
         "--quick",
@@ -548,7 +533,7 @@ def main() -> None:
         action="store_true",
         help="add a torch.compile'd 3-expert batched variant",
     )
-    parser.add_argument("--out", default=str(RESULTS / "latency"), help="writes OUT.json and OUT.md")
+    schema.add_results_argument(parser, SUITE)
     parser.add_argument(
         "--checkpoint",
         help="trained HemiDiff checkpoint: measure DDIM-k quality vs DDPM-100",
@@ -561,7 +546,8 @@ def main() -> None:
         metavar="STEPS",
         help="only print torch.profiler tables of STEPS steps",
     )
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
+    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
     if args.quick:
         args.runs, args.warmup = 20, 2
     torch.set_num_threads(args.threads)
@@ -573,21 +559,14 @@ def main() -> None:
         if not args.dataset:
             parser.error("--checkpoint needs --dataset")
         quality = checkpoint_quality(args.checkpoint, args.dataset, args.quality_samples, args.schedules)
-        print(json.dumps(quality, indent=2))
-        Path(args.out + "_quality.json").write_text(json.dumps(quality, indent=2) + "\n")
+        settings = {"checkpoint": args.checkpoint, "dataset": args.dataset, "samples": args.quality_samples,
+                    "threads": args.threads}
+        schema.merge(args.results, SUITE, TITLE, quality_section(quality, run.finish(), settings))
         return
 
-    result = {
-        "machine": machine(),
-        "command": " ".join([".venv/bin/python", *sys.argv]),
-        "torch": torch.__version__,
-        "threads": args.threads,
-        "runs": args.runs,
-        "warmup": args.warmup,
-        "schedules": args.schedules,
-        "train_batch": args.train_batch,
-        "loadavg_before": [round(x, 2) for x in os.getloadavg()],
-    }
+    settings = {"threads": args.threads, "runs": args.runs, "warmup": args.warmup, "schedules": args.schedules,
+                "train_batch": args.train_batch}
+    result = {}
     variants, result["meta"] = inference_variants(args.schedules, args.compile)
     if args.only:
         variants = {k: v for k, v in variants.items() if re.search(args.only, k)}
@@ -606,7 +585,7 @@ def main() -> None:
             for name in result["inference"]
             if name.endswith("|DDPM-100")
             for s in args.schedules
-            if s != "DDPM-100"
+            if s != "DDPM-100" and f"{name.split('|')[0]}|{s}" in result["inference"]
         }
     else:
         result["ddpm_over_ddim"] = {}
@@ -624,11 +603,11 @@ def main() -> None:
             if name != "dp":
                 row["target"] = f">= 1/{name.split('-')[1]} = {1 / int(name.split('-')[1]):.2f}"
             result["training"][name] = row
-    result["loadavg_after"] = [round(x, 2) for x in os.getloadavg()]
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out + ".json").write_text(json.dumps(result, indent=1) + "\n")
-    Path(args.out + ".md").write_text(markdown(result))
-    print(markdown(result))
+    prov = run.finish()
+    sections = [inference_section(result, prov, settings)]
+    if result["training"]:
+        sections.append(training_section(result, prov, settings))
+    schema.merge(args.results, SUITE, TITLE, *sections)
 
 
 if __name__ == "__main__":

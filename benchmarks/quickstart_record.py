@@ -1,24 +1,33 @@
-"""Record one measured run of the main job (`hemidiff-quickstart`) into benchmarks/results/quickstart.json and .md.
+"""Record one measured run of the main job (`hemidiff-quickstart`) into benchmarks/results/quickstart/.
 
     .venv/bin/hemidiff-quickstart --workdir W [options] 2>&1 | tee W.log
-    .venv/bin/python benchmarks/quickstart_record.py --log W.log --workdir W --label "..." [--eval-dir W/eval_X]
+    .venv/bin/python -m benchmarks.quickstart_record --log W.log --workdir W --label "..." [--eval-dir W/eval_X]
+    .venv/bin/python -m benchmarks.quickstart_record --log W.log --workdir W --label trial --results /tmp/q  # a trial
 
 Reads the stage times from the quickstart's own output (``=== <stage> done in N s``), the demos' summary line, the
 training settings from the checkpoint's ``train_config.json`` and the per-episode results from lerobot-eval's
 ``eval_info.json``. Runs are kept in order under the same label (a rerun replaces its entry); the Markdown lists
-every run, newest last.
+every run, newest last. Each run records the commit of the checkout at the time it was recorded.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import re
+import sys
 from pathlib import Path
 
-RESULTS = Path(__file__).parent / "results" / "quickstart"
+from benchmarks import provenance, schema
+
+SUITE = "quickstart"
+TITLE = "Main job (`bash scripts/quickstart.sh`): measured runs"
+COLUMNS = [
+    schema.column("label", "run"), schema.column("stages", "demos / train / eval (s)"),
+    schema.column("steps_x_batch", "steps x batch"), schema.column("experts", fmt="{train[modalities]}"),
+    schema.column("eval_as", "eval"), schema.column("success", "success", "{success_count}/{episodes}"),
+    schema.column("max_rewards_text", "max staged reward per episode"),
+]
 REWARD_MEANING = (
     "max staged reward per episode, (stage + progress) / 4 for LiftTray: >= 0.25 both handles grasped, >= 0.5 half "
     "lifted, 0.75 full height and level (success also needs it held for hold_steps control steps)"
@@ -44,7 +53,8 @@ def record(args: argparse.Namespace) -> dict:
     command = next((line[2:] for line in log.splitlines() if line.startswith("$ ") and "lerobot-eval" in line), "")
     return {
         "label": args.label,
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPU cores, no GPU",
+        "machine": provenance.MACHINE,
+        "recorded_at_commit": provenance.git_commit(),
         "stage_seconds": stage_seconds(log),
         "demos": demos[-1] if demos else None,
         "train": {
@@ -62,28 +72,22 @@ def record(args: argparse.Namespace) -> dict:
     }
 
 
-def write(runs: list[dict]) -> None:
-    RESULTS.with_suffix(".json").write_text(json.dumps({"reward_meaning": REWARD_MEANING, "runs": runs}, indent=2) + "\n")
-    lines = [
-        "# Main job (`bash scripts/quickstart.sh`) — measured runs", "",
-        "Each run: `hemidiff-quickstart` (scripted demos -> `lerobot-train --policy.type=hemidiff` -> `lerobot-eval "
-        "--env.type=bimanual`), recorded by `benchmarks/quickstart_record.py`. " + REWARD_MEANING + ".", "",
-        "| run | demos / train / eval (s) | steps x batch | experts | eval | success | max staged reward per episode |",
-        "|---|---|---|---|---|---|---|",
-    ]
+def section(runs: list[dict], prov: dict) -> dict:
     for run in runs:
-        t = run["stage_seconds"]
-        lines.append(
-            f"| {run['label']} | {t.get('demos', '-')} / {t.get('train', '-')} / {t.get('eval', '-')} | "
-            f"{run['train']['steps']} x {run['train']['batch_size']} | {run['train']['modalities']} | "
-            f"{run['eval_overrides'] or 'as trained'} | {sum(run['successes'])}/{run['episodes']} | "
-            f"{', '.join(f'{r:.2f}' for r in run['max_rewards'])} |"
-        )
-    lines += [""] + [f"- **{run['label']}**: {run['note']}" for run in runs if run.get("note")] + [""]
-    RESULTS.with_suffix(".md").write_text("\n".join(lines))
+        t, train = run["stage_seconds"], run["train"]
+        run["stages"] = f"{t.get('demos', '-')} / {t.get('train', '-')} / {t.get('eval', '-')}"
+        run["steps_x_batch"] = f"{train['steps']} x {train['batch_size']}"
+        run["eval_as"] = run["eval_overrides"] or "as trained"
+        run["success_count"] = sum(run["successes"])
+        run["max_rewards_text"] = ", ".join(f"{r:.2f}" for r in run["max_rewards"])
+    return schema.section(
+        "runs", "Measured runs, oldest first", COLUMNS, runs, provenance=prov, settings={"reward_meaning": REWARD_MEANING},
+        description="Each run: `hemidiff-quickstart` (scripted demos -> `lerobot-train --policy.type=hemidiff` -> "
+        "`lerobot-eval --env.type=bimanual`), recorded by `benchmarks/quickstart_record.py`. " + REWARD_MEANING + ".",
+        notes=[f"**{run['label']}**: {run['note']}" for run in runs if run.get("note")])
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--log", required=True, help="the quickstart's captured output")
     parser.add_argument("--workdir", required=True, help="the quickstart's --workdir")
@@ -91,13 +95,14 @@ def main() -> None:
     parser.add_argument("--eval-dir", default=None, help="another lerobot-eval output of the same checkpoint")
     parser.add_argument("--eval-overrides", default="", help="what that evaluation changed, e.g. lambda 0")
     parser.add_argument("--note", default="", help="one line on the run (machine load, what was learnt)")
-    args = parser.parse_args()
-    path = RESULTS.with_suffix(".json")
-    runs = json.loads(path.read_text())["runs"] if path.exists() else []
+    schema.add_results_argument(parser, SUITE)
+    args = parser.parse_args(argv)
+    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
+    path = args.results / "results.json"
+    runs = schema.get_section(schema.load(path), "runs")["rows"] if path.exists() else []
     entry = record(args)
     runs = [r for r in runs if r["label"] != entry["label"]] + [entry]
-    write(runs)
-    print(RESULTS.with_suffix(".md").read_text())
+    schema.merge(args.results, SUITE, TITLE, section(runs, run.finish()))
 
 
 if __name__ == "__main__":

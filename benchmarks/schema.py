@@ -154,15 +154,17 @@ def write(res: dict, directory: Path) -> Path:
     return directory
 
 
-def merge(directory: Path, suite: str, title: str, sec: dict, description: str = "") -> dict:
-    """Add `sec` to the suite's result in `directory`, replacing the section of the same name; write both files."""
+def merge(directory: Path, suite: str, title: str, *sections: dict, description: str = "") -> dict:
+    """Add `sections` to the suite's result in `directory`, each replacing the section of its name; write both
+    files."""
     existing = directory / "results.json"
     res = load(existing) if existing.exists() else result(suite, title, [], description)
-    names = [s["name"] for s in res["sections"]]
-    if sec["name"] in names:
-        res["sections"][names.index(sec["name"])] = sec
-    else:
-        res["sections"].append(sec)
+    for sec in sections:
+        names = [s["name"] for s in res["sections"]]
+        if sec["name"] in names:
+            res["sections"][names.index(sec["name"])] = sec
+        else:
+            res["sections"].append(sec)
     res["title"], res["description"] = title, description or res.get("description", "")
     write(res, directory)
     return res

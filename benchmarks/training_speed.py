@@ -3,7 +3,9 @@ FLOP floor, for LeRobot's `diffusion` and HemiDiff (1 tactile expert; 3 experts:
 
 Run from the repository root (about 20 minutes on the project's 2-core CPU):
 
-    MUJOCO_GL=egl .venv/bin/python benchmarks/training_speed.py --workdir runs/training_speed
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.training_speed --workdir runs/training_speed
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.training_speed --workdir /tmp/t --tactile-episodes 2 \
+        --camera-episodes 2 --steps 4 --log-freq 2 --batch-size 4 --repeats 1 --only 'main process$' --results /tmp/t
 
 1. Records two LiftTray datasets with `hemidiff-demos` (kept in the workdir and reused): the main job's (state +
    16x16x4 tactile, `--tactile-episodes`) and a 3-modality one (one 96x128 `top` camera, 128-point cloud, tactile).
@@ -13,9 +15,10 @@ Run from the repository root (about 20 minutes on the project's 2-core CPU):
    `HEMIDIFF_FAST_DATASET=0`) or this project's (`fast`).
 3. Measures the update alone in this process at batch 64 (fp32 vs bf16 autocast; looped vs batched experts) and
    counts its FLOPs (`torch.utils.flop_counter`, forward + backward); the floor is FLOPs / the fp32 matmul rate this
-   CPU reaches with the same threads.
+   CPU reaches with the same threads. Batched experts: `HemiDiffModel.batch_experts`; bf16 on the RGB encoders only:
+   autocast entered and left by forward hooks on each `RgbEncoder`.
 
-Writes `benchmarks/results/training_speed.json` and `.md` with the git commit and the load average.
+Writes the sections `runs` and `updates` of `benchmarks/results/training_speed/` (`results.json`, `report.md`).
 """
 
 from __future__ import annotations
@@ -24,7 +27,6 @@ import argparse
 import json
 import os
 import re
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -33,12 +35,26 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
 
-from provenance import MACHINE, git_commit, write_results
-
+from benchmarks import provenance, runner, schema
 from lerobot_hemidiff.cli.quickstart import MAIN_JOB_DIFFICULTY, TABLE_FREE_BOX
 
-RESULTS = Path(__file__).parent / "results"
-BIN = Path(sys.executable).parent
+SUITE = "training_speed"
+TITLE = "Training speed: LeRobot diffusion and HemiDiff, stock vs fast dataset reader"
+RUN_COLUMNS = [
+    schema.column("name", "run"), schema.column("dataset"), schema.column("loader"),
+    schema.column("num_workers", "workers"), schema.column("ms_per_step", "ms/step", "{ms_per_step:.0f}"),
+    schema.column("samples_per_s", "samples/s", "{samples_per_s:.0f}"), schema.column("data_ms", "data ms", "{data_ms:.0f}"),
+    schema.column("update_ms", "update ms", "{update_ms:.0f}"), schema.column("data_share", "data share", "{data_share:.0%}"),
+    schema.column("loss_last_window", "loss", "{loss_last_window:.3f}"),
+]
+UPDATE_COLUMNS = [
+    schema.column("policy"), schema.column("gflop_per_step", "GFLOP/step", "{gflop_per_step:.1f}"),
+    schema.column("floor_ms", "floor ms", "{floor_ms:.0f}"), schema.column("fp32_loop_ms", "fp32 looped ms", "{fp32_loop_ms:.0f}"),
+    schema.column("fp32_batched_ms", "fp32 batched experts ms", "{fp32_batched_ms:.0f}"),
+    schema.column("bf16_loop_ms", "bf16 autocast ms", "{bf16_loop_ms:.0f}"),
+    schema.column("bf16_rgb_encoder_only_ms", "bf16 RGB encoder only ms", "{bf16_rgb_encoder_only_ms:.0f}"),
+    schema.column("fp32_channels_last_ms", "fp32 channels-last ms", "{fp32_channels_last_ms:.0f}"),
+]
 UNET = "[64,128,256]"
 DATASETS = {
     "tactile": ["--modalities", "tactile", "--num-points", "128"],
@@ -75,33 +91,30 @@ LOG_LINE = re.compile(r"step:(\S+) .*?loss:([\d.]+) .*?updt_s:([\d.]+) data_s:([
 
 
 def record_dataset(root: Path, flags: list[str], episodes: int) -> None:
-    subprocess.run(
-        [str(BIN / "hemidiff-demos"), "--task", "LiftTray-v0", "--episodes", str(episodes), "--root", str(root),
-         "--difficulty", MAIN_JOB_DIFFICULTY, "--seed", "0", "--workspace-box", *map(str, TABLE_FREE_BOX), *flags],
-        check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-    )
+    runner.run([runner.BIN / "hemidiff-demos", "--task", "LiftTray-v0", "--episodes", episodes, "--root", root,
+                "--difficulty", MAIN_JOB_DIFFICULTY, "--seed", "0", "--workspace-box", *TABLE_FREE_BOX, *flags])
 
 
 def train_run(name: str, root: Path, loader: str, workers: int, flags: list[str], args, work: Path) -> dict:
     """One lerobot-train run; the meters of every logging window after the first, averaged."""
     out = work / "train" / re.sub(r"[^a-z0-9]+", "_", name.lower())
     cmd = [
-        str(BIN / "lerobot-train"), f"--dataset.repo_id=local/{root.name}", f"--dataset.root={root}",
+        runner.BIN / "lerobot-train", f"--dataset.repo_id=local/{root.name}", f"--dataset.root={root}",
         "--policy.push_to_hub=false", "--policy.device=cpu", f"--steps={args.steps}",
         f"--batch_size={args.batch_size}", f"--log_freq={args.log_freq}", f"--save_freq={10 * args.steps}",
         "--save_checkpoint=false", f"--num_workers={workers}", "--seed=0", f"--output_dir={out}",
         "--wandb.enable=false", *flags,
     ]
-    env = os.environ | {"HEMIDIFF_FAST_DATASET": "1" if loader == "fast" else "0"}
-    windows, start = [], time.monotonic()
-    with subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) as proc:
-        tail = []
-        for line in proc.stdout:
-            tail = [*tail[-30:], line]
-            if match := LOG_LINE.search(line):
-                windows.append((time.monotonic(), *map(float, match.groups()[1:])))
-    if proc.returncode != 0 or len(windows) < 2:
-        raise RuntimeError(f"{name}: lerobot-train failed (exit {proc.returncode}):\n{''.join(tail)}")
+    windows = []
+
+    def meters(line: str, now: float) -> None:
+        if match := LOG_LINE.search(line):
+            windows.append((now, *map(float, match.groups()[1:])))
+
+    done = runner.run(cmd, log=out.with_suffix(".log"), env={"HEMIDIFF_FAST_DATASET": "1" if loader == "fast" else "0"},
+                      on_line=meters)
+    if len(windows) < 2:
+        raise RuntimeError(f"{name}: fewer than 2 logging windows in lerobot-train's output:\n{''.join(done.tail)}")
     later = windows[1:]
     ms_step = 1e3 * (later[-1][0] - windows[0][0]) / (args.log_freq * len(later))
     return {
@@ -109,7 +122,7 @@ def train_run(name: str, root: Path, loader: str, workers: int, flags: list[str]
         "ms_per_step": ms_step, "samples_per_s": args.batch_size / ms_step * 1e3,
         "data_ms": 1e3 * sum(w[3] for w in later) / len(later),
         "update_ms": 1e3 * sum(w[2] for w in later) / len(later),
-        "loss_last_window": later[-1][1], "wall_s": time.monotonic() - start,
+        "loss_last_window": later[-1][1], "wall_s": done.seconds,
     }
 
 
@@ -140,16 +153,11 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
         preprocess, _ = make_pre_post_processors(config, dataset_stats=meta.stats)
         return policy, preprocess(next(iter(loader)))
 
-    def step_ms(policy, batch, optimizer, dtype=None) -> float:
-        """Median ms of a training step: fp32, bf16 autocast of the whole forward, or of the RGB encoders only."""
-        rgb = [m for m in policy.modules() if isinstance(m, RgbEncoder)]
-        plain = [m.forward for m in rgb]
-        if dtype == "bf16 rgb":
-            for module, forward in zip(rgb, plain, strict=True):
-                module.forward = lambda images, f=forward: autocast_bf16(f, images).float()
+    def step_ms(policy, batch, optimizer, bf16: bool = False) -> float:
+        """Median ms of a training step, fp32 or with bf16 autocast of the whole forward."""
 
         def step():
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=dtype == "bf16"):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
                 loss, _ = policy.forward(batch)
             loss.backward()
             optimizer.step()
@@ -160,13 +168,21 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
             start = time.perf_counter()
             step()
             times.append(time.perf_counter() - start)
-        for module, forward in zip(rgb, plain, strict=True):
-            module.forward = forward
         return 1e3 * sorted(times)[len(times) // 2]
 
-    def autocast_bf16(forward, images):
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            return forward(images)
+    def bf16_rgb_encoders(policy) -> list:
+        """bf16 autocast inside every RgbEncoder's forward (fp32 output), by module hooks; returns their handles."""
+        scope = torch.autocast("cpu", dtype=torch.bfloat16)
+
+        def enter(_module, _inputs) -> None:
+            scope.__enter__()
+
+        def leave(_module, _inputs, output):
+            scope.__exit__(None, None, None)
+            return output.float()
+
+        encoders = [m for m in policy.modules() if isinstance(m, RgbEncoder)]
+        return [h for m in encoders for h in (m.register_forward_pre_hook(enter), m.register_forward_hook(leave))]
 
     torch.manual_seed(0)
     rows = []
@@ -180,12 +196,14 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
         optimizer.zero_grad()
         row = {"policy": label, "gflop_per_step": counter.get_total_flops() / 1e9,
                "fp32_loop_ms": step_ms(policy, batch, optimizer),
-               "bf16_loop_ms": step_ms(policy, batch, optimizer, "bf16")}
-        looped = policy.model.expert_noise
-        policy.model.expert_noise = policy.model.ensemble.noise  # the batched (differentiable) ensemble
+               "bf16_loop_ms": step_ms(policy, batch, optimizer, bf16=True)}
+        policy.model.batch_experts = True  # the batched (differentiable) ensemble
         row["fp32_batched_ms"] = step_ms(policy, batch, optimizer)
-        policy.model.expert_noise = looped
-        row["bf16_rgb_encoder_only_ms"] = step_ms(policy, batch, optimizer, "bf16 rgb")
+        policy.model.batch_experts = False
+        handles = bf16_rgb_encoders(policy)
+        row["bf16_rgb_encoder_only_ms"] = step_ms(policy, batch, optimizer)
+        for handle in handles:
+            handle.remove()
         policy.to(memory_format=torch.channels_last)  # the RGB encoder's 2-D convolutions in NHWC
         row["fp32_channels_last_ms"] = step_ms(policy, batch, optimizer)
         rows.append(row)
@@ -204,37 +222,23 @@ def matmul_gflops(repeats: int = 20) -> float:
     return 2 * 1024**3 * repeats / (time.perf_counter() - start) / 1e9
 
 
-def markdown(result: dict) -> str:
-    lines = [
-        "# Training speed: LeRobot diffusion and HemiDiff, stock vs fast dataset reader", "",
-        f"Command: `{result['command']}` at commit {result['git_commit']}; {result['machine']}; load average "
-        f"{result['load_average_before'][0]:.1f} before, {result['load_average_after'][0]:.1f} after. Batch "
-        f"{result['batch_size']}, U-Net {UNET}, {result['steps']} steps per run (first {result['log_freq']} skipped), "
-        "LiftTray demos (tactile: the main job's dataset; camera+cloud+tactile: one 96x128 camera, 128 points, "
-        "tactile). `data` and `update` are lerobot-train's own `data_s` / `updt_s`; `ms/step` is the wall time "
-        "per step between its log lines.", "",
-        "| run | dataset | loader | workers | ms/step | samples/s | data ms | update ms | data share | loss |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in result["runs"]:
-        lines.append(
-            f"| {r['name']} | {r['dataset']} | {r['loader']} | {r['num_workers']} | {r['ms_per_step']:.0f} | "
-            f"{r['samples_per_s']:.0f} | {r['data_ms']:.0f} | {r['update_ms']:.0f} | "
-            f"{r['data_ms'] / r['ms_per_step']:.0%} | {r['loss_last_window']:.3f} |"
-        )
-    lines += [
-        "", f"Update step alone (forward + backward + AdamW, batch {result['batch_size']}, real batch, median of "
-        f"{result['repeats']}); floor = FLOPs / {result['matmul_gflops']:.0f} GFLOP/s (fp32 1024^2 matmul here):", "",
-        "| policy | GFLOP/step | floor ms | fp32 looped ms | fp32 batched experts ms | bf16 autocast ms | bf16 RGB "
-        "encoder only ms | fp32 channels-last ms |", "|---|---|---|---|---|---|---|---|",
-    ]
-    for r in result["updates"]:
-        lines.append(
-            f"| {r['policy']} | {r['gflop_per_step']:.1f} | {1e3 * r['gflop_per_step'] / result['matmul_gflops']:.0f}"
-            f" | {r['fp32_loop_ms']:.0f} | {r['fp32_batched_ms']:.0f} | {r['bf16_loop_ms']:.0f} | "
-            f"{r['bf16_rgb_encoder_only_ms']:.0f} | {r['fp32_channels_last_ms']:.0f} |"
-        )
-    return "\n".join(lines) + "\n"
+def sections(runs: list[dict], updates: list[dict], prov: dict, settings: dict) -> list[dict]:
+    """The lerobot-train runs and the in-process update steps (with their FLOP floors) as two sections."""
+    for r in runs:
+        r["data_share"] = r["data_ms"] / r["ms_per_step"]
+    for r in updates:
+        r["floor_ms"] = 1e3 * r["gflop_per_step"] / settings["matmul_gflops"]
+    runs_section = schema.section(
+        "runs", "lerobot-train, side by side", RUN_COLUMNS, runs, provenance=prov, settings=settings,
+        description=f"Batch {settings['batch_size']}, U-Net {UNET}, {settings['steps']} steps per run (first "
+        f"{settings['log_freq']} skipped), LiftTray demos (tactile: the main job's dataset; camera+cloud+tactile: one "
+        "96x128 camera, 128 points, tactile). `data` and `update` are lerobot-train's own `data_s` / `updt_s`; "
+        "`ms/step` is the wall time per step between its log lines.")
+    updates_section = schema.section(
+        "updates", "Update step alone, in process", UPDATE_COLUMNS, updates, provenance=prov, settings=settings,
+        description=f"Forward + backward + AdamW, batch {settings['batch_size']}, real batch, median of "
+        f"{settings['repeats']}; floor = FLOPs / {settings['matmul_gflops']:.0f} GFLOP/s (fp32 1024^2 matmul here).")
+    return [runs_section, updates_section]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -247,9 +251,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--repeats", type=int, default=5, help="timed update steps per in-process variant")
     parser.add_argument("--only", default="", help="regex: run only the lerobot-train runs whose name matches")
-    parser.add_argument("--out", type=Path, default=RESULTS / "training_speed")
+    schema.add_results_argument(parser, SUITE)
     args = parser.parse_args(argv)
-    load_before, commit = os.getloadavg(), git_commit()
+    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
     work = args.workdir.resolve()
     roots = {}
     for name, flags in DATASETS.items():
@@ -266,14 +270,10 @@ def main(argv: list[str] | None = None) -> None:
     import torch
 
     torch.set_num_threads(os.cpu_count() or 1)
-    result = {
-        "command": "python benchmarks/training_speed.py " + " ".join(argv or sys.argv[1:]), "git_commit": commit,
-        "machine": MACHINE, "load_average_before": load_before,
-        "batch_size": args.batch_size, "steps": args.steps, "log_freq": args.log_freq, "repeats": args.repeats,
-        "matmul_gflops": matmul_gflops(), "runs": runs, "updates": update_costs(roots, args.batch_size, args.repeats),
-    }
-    result |= {"load_average_after": os.getloadavg()}
-    write_results(args.out, result, markdown)
+    settings = {"batch_size": args.batch_size, "steps": args.steps, "log_freq": args.log_freq,
+                "repeats": args.repeats, "matmul_gflops": matmul_gflops()}
+    updates = update_costs(roots, args.batch_size, args.repeats)
+    schema.merge(args.results, SUITE, TITLE, *sections(runs, updates, run.finish(), settings))
 
 
 if __name__ == "__main__":
