@@ -2,7 +2,10 @@
 
 A task subclasses :class:`BimanualEnv` and implements four hooks: ``_add_objects(spec)`` (edit the scene
 before compilation), ``_reset_objects(rng)`` (randomise object poses in ``self.data``), ``_evaluate()`` (a
-:class:`TaskStatus`) and ``privileged_state()`` (object poses for scripted experts).
+:class:`TaskStatus`) and ``privileged_state()`` (object poses for scripted experts). The pieces the tasks share
+are helpers here: free bodies (``add_free_body``, ``_sample_planar_pose``, ``_place_free_body``), the target disc
+(``add_target_disc``, ``_place_target``, ``target_pos``), the stage ladder (``stage_ladder``), reach shaping
+(``_reach_progress``) and the fall check (``_fell``).
 
 Control: an action is a 14-D vector of absolute joint-position targets (``robot`` module layout). Values outside
 the joint limits (gripper outside [0, 1]) are clipped to them; a non-finite entry raises ``ValueError`` naming the
@@ -29,6 +32,7 @@ import numpy as np
 
 from gym_bimanual import constants, robot
 from gym_bimanual.constants import WORKSPACE_BOX
+from gym_bimanual.geometry import mujoco_utils, pose, quat_from_yaw
 from gym_bimanual.perturbations import Perturbations
 
 try:  # the sensors package is optional: state-only environments work without it
@@ -45,6 +49,16 @@ FALL_HEIGHT = -0.1
 """An object whose centre drops below this height (m) has fallen off the table: the episode fails."""
 SETTLE_STEPS = 100
 """Physics steps run at reset so objects settle on the table before the first observation."""
+LIFTED = 0.04
+"""Height (m) above its resting height at which an object counts as lifted."""
+OBJECT_FRICTION = (1.0, 0.005, 0.0001)
+"""Sliding, torsional and rolling friction of the graspable objects' geoms."""
+TARGET_BODY = "target"
+"""Name of the target disc's (mocap) body."""
+TARGET_RADIUS = 0.05
+"""Radius (m) of the target disc."""
+TARGET_HALF_THICKNESS = 0.0005
+"""Half thickness (m) of the target disc; its centre sits this high above the table."""
 
 
 @dataclass
@@ -144,11 +158,14 @@ class BimanualEnv(gym.Env):
         self._renderer = None
 
         self.n_substeps = max(1, round(1.0 / (self.control_hz * self.model.opt.timestep)))
-        self._arm_qpos = {a: [self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS[a]] for a in robot.ARMS}
-        self._arm_ctrl = {a: [self.model.actuator(j).id for j in robot.ARM_JOINTS[a]] for a in robot.ARMS}
-        self._finger_qpos = {a: [self.model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS[a]] for a in robot.ARMS}
-        self._finger_ctrl = {a: [self.model.actuator(j).id for j in robot.FINGER_JOINTS[a]] for a in robot.ARMS}
-        self._tcp_sites = {a: self.model.site(robot.TCP_SITES[a]).id for a in robot.ARMS}
+        self.names = mujoco_utils.MujocoModelNames(self.model)
+        """Name <-> id maps of the compiled model (bodies, joints, geoms, sites, cameras, actuators, sensors)."""
+        qpos_of = {name: self.model.jnt_qposadr[i] for name, i in self.names.joint_name2id.items()}
+        ctrl_of = self.names.actuator_name2id
+        self._arm_qpos = {a: [qpos_of[j] for j in robot.ARM_JOINTS[a]] for a in robot.ARMS}
+        self._arm_ctrl = {a: [ctrl_of[j] for j in robot.ARM_JOINTS[a]] for a in robot.ARMS}
+        self._finger_qpos = {a: [qpos_of[j] for j in robot.FINGER_JOINTS[a]] for a in robot.ARMS}
+        self._finger_ctrl = {a: [ctrl_of[j] for j in robot.FINGER_JOINTS[a]] for a in robot.ARMS}
         self._finger_geoms = {f: self._body_geoms(f) for f in robot.FINGER_BODIES}
 
         low, high = np.zeros(robot.ACTION_DIM), np.ones(robot.ACTION_DIM)
@@ -213,20 +230,15 @@ class BimanualEnv(gym.Env):
             raise ValueError(f"joint_positions must have shape ({robot.ACTION_DIM},), got {q.shape}")
         self._set_joint_positions(self._scratch, q)
         mujoco.mj_kinematics(self.model, self._scratch)
-        poses = []
-        for arm in robot.ARMS:
-            T = np.eye(4)
-            T[:3, :3] = self._scratch.site_xmat[self._tcp_sites[arm]].reshape(3, 3)
-            T[:3, 3] = self._scratch.site_xpos[self._tcp_sites[arm]]
-            poses.append(T)
-        return poses[0], poses[1]
+        return self._tcp_pose(self._scratch, "left"), self._tcp_pose(self._scratch, "right")
 
     def tcp_pose(self, arm: str) -> np.ndarray:
         """Current world-frame 4x4 pose of an arm's TCP site in the simulation."""
-        T = np.eye(4)
-        T[:3, :3] = self.data.site_xmat[self._tcp_sites[arm]].reshape(3, 3)
-        T[:3, 3] = self.data.site_xpos[self._tcp_sites[arm]]
-        return T
+        return self._tcp_pose(self.data, arm)
+
+    def _tcp_pose(self, data: mujoco.MjData, arm: str) -> np.ndarray:
+        site = robot.TCP_SITES[arm]
+        return pose(mujoco_utils.get_site_xmat(self.model, data, site), mujoco_utils.get_site_xpos(self.model, data, site))
 
     def camera_geometry(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Per observed camera at the current state: OpenCV intrinsics K (3, 3) at ``image_size`` and the
@@ -241,6 +253,70 @@ class BimanualEnv(gym.Env):
         return robot.robot_mjcf()
 
     # ----------------------------------------------------------------------------------------- helpers for tasks
+    @staticmethod
+    def add_free_body(spec: mujoco.MjSpec, name: str) -> mujoco.MjsBody:
+        """A new world body ``name`` with a free joint ``<name>/free`` (what ``_place_free_body`` sets)."""
+        body = spec.worldbody.add_body(name=name)
+        body.add_freejoint(name=f"{name}/free")
+        return body
+
+    @staticmethod
+    def add_target_disc(spec: mujoco.MjSpec, radius: float = TARGET_RADIUS) -> None:
+        """A green disc on the table (mocap body ``target``, no collisions), placed by ``_place_target``."""
+        target = spec.worldbody.add_body(name=TARGET_BODY, mocap=True)
+        target.add_geom(
+            name=f"{TARGET_BODY}/disc",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            size=[radius, TARGET_HALF_THICKNESS, 0],
+            contype=0,
+            conaffinity=0,
+            rgba=[0.2, 0.8, 0.3, 1],
+        )
+
+    @staticmethod
+    def _sample_xy(rng: np.random.Generator, centre, xy_range) -> np.ndarray:
+        """``centre`` plus a uniform offset in ``[-xy_range, xy_range]`` per axis (m)."""
+        return np.asarray(centre) + rng.uniform(-1, 1, 2) * np.asarray(xy_range)
+
+    @classmethod
+    def _sample_planar_pose(
+        cls, rng: np.random.Generator, centre, xy_range, yaw_range_deg: float
+    ) -> tuple[np.ndarray, float]:
+        """A random ``(xy, yaw)``: xy as ``_sample_xy``, yaw (rad) uniform in ``+-yaw_range_deg`` degrees."""
+        xy = cls._sample_xy(rng, centre, xy_range)
+        return xy, float(np.deg2rad(rng.uniform(-yaw_range_deg, yaw_range_deg)))
+
+    def _place_free_body(self, name: str, xy, z: float, yaw: float) -> None:
+        """Set body ``name``'s free joint to position ``(x, y, z)`` and heading ``yaw`` (rad) about world z."""
+        mujoco_utils.set_joint_qpos(self.model, self.data, f"{name}/free", [xy[0], xy[1], z, *quat_from_yaw(yaw)])
+
+    def _place_target(self, xy) -> None:
+        """Move the target disc's centre to ``xy`` on the table."""
+        mujoco_utils.set_mocap_pos(self.model, self.data, TARGET_BODY, [xy[0], xy[1], TARGET_HALF_THICKNESS])
+
+    def target_pos(self) -> np.ndarray:
+        """World position (3,) of the target disc's centre."""
+        return self.data.body(TARGET_BODY).xpos.copy()
+
+    @staticmethod
+    def stage_ladder(*rungs: tuple[bool, int, float]) -> tuple[int, float]:
+        """``(stage, progress)`` of the first rung ``(condition, stage, progress)`` whose condition holds; rungs go
+        from the highest stage down, the last one (stage 0) with condition ``True``."""
+        for condition, stage, progress in rungs:
+            if condition:
+                return stage, float(progress)
+        raise ValueError("no rung of the stage ladder holds: the last rung must have condition True")
+
+    def _reach_progress(self, *targets: tuple[str, np.ndarray]) -> float:
+        """Shaping toward grasps: ``exp(-5 d)`` with ``d`` the mean distance (m) of each ``(arm, point)``'s TCP
+        from its point."""
+        reach = [np.linalg.norm(self.tcp_pose(arm)[:3, 3] - point) for arm, point in targets]
+        return float(np.exp(-5.0 * np.mean(reach)))
+
+    def _fell(self, *bodies: str) -> bool:
+        """Whether any of ``bodies`` has dropped below ``FALL_HEIGHT`` (off the table)."""
+        return bool(min(self.data.body(b).xpos[2] for b in bodies) < FALL_HEIGHT)
+
     def body_pose(self, name: str) -> np.ndarray:
         """``[x, y, z, qw, qx, qy, qz]`` of a body in the world frame."""
         body = self.data.body(name)
@@ -253,7 +329,7 @@ class BimanualEnv(gym.Env):
         return False
 
     def _body_geoms(self, *bodies: str) -> set[int]:
-        ids = {self.model.body(b).id for b in bodies}
+        ids = {self.names.body_name2id[b] for b in bodies}
         return {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in ids}
 
     def _arm_grasps(self, arm: str, object_geoms: set[int]) -> bool:

@@ -10,13 +10,16 @@
      "push": {"body": "tray", "step": 20, "speed": 0.3},       # a horizontal velocity kick to an object
      "drop_modality": {"name": "pointcloud", "fill": "nan"}}   # a whole modality zeros (or NaN)
 
-Hooks the environment calls: ``on_reset(model, data)`` after objects are placed and before ``mj_forward`` (draws
-this episode's parameters from the generator and edits the model: camera pose, lights), ``on_step(model, data,
-step)`` before each physics step of control step ``step`` (the push, applied once), and ``on_observation(obs)``
-on every observation (painting, tactile failure, dropped modality). ``excluded_pixels(image_size)`` gives the
-occluded pixels per camera, for ``SensorSuite.observe(..., excluded_pixels=...)`` to leave out of the point
-cloud. Model edits are undone at the next ``on_reset``: the nominal camera and light values are remembered per
-model (weakly), so a fresh ``Perturbations`` per episode does not accumulate shifts.
+Each perturbation is a frozen settings dataclass that also carries its behaviour (:class:`Perturbation`'s
+hooks); what it draws per episode goes in an ``episode`` dict that :class:`Perturbations` keeps for it.
+Hooks the environment calls on :class:`Perturbations`, which calls each perturbation's in the order of ``KINDS``:
+``on_reset(model, data)`` after objects are placed and before ``mj_forward`` (draws this episode's parameters from
+the generator and edits the model: camera pose, lights), ``on_step(model, data, step)`` before each physics step of
+control step ``step`` (the push, applied once), and ``on_observation(obs)`` on every observation (painting, tactile
+failure, dropped modality). ``excluded_pixels(image_size)`` gives the occluded pixels per camera, for
+``SensorSuite.observe(..., excluded_pixels=...)`` to leave out of the point cloud. Model edits are undone at the
+next ``on_reset``: the nominal camera and light values are remembered per model (weakly), so a fresh
+``Perturbations`` per episode does not accumulate shifts.
 """
 
 from __future__ import annotations
@@ -41,8 +44,49 @@ MODALITY_KEYS = {
 """Observation key of each modality ``drop_modality`` can drop."""
 
 
+class Perturbation:
+    """The hooks of one perturbation; each does nothing unless the perturbation overrides it. ``episode`` is this
+    perturbation's own dict of what it drew for the current episode (filled by ``on_reset``)."""
+
+    def on_reset(self, model: mujoco.MjModel, episode: dict, rng: np.random.Generator) -> None:
+        """Draw this episode's parameters into ``episode`` and edit the (restored) model."""
+
+    def on_step(self, data: mujoco.MjData, episode: dict, step: int) -> None:
+        """Before each physics step of control step ``step``."""
+
+    def on_observation(self, obs: dict, episode: dict, rng: np.random.Generator) -> dict:
+        """A perturbed copy of ``obs`` (a shallow copy: replace, never edit, the arrays)."""
+        return obs
+
+    def excluded_pixels(self, episode: dict, image_size: tuple[int, int]) -> dict[str, np.ndarray]:
+        """Per camera, a bool (H, W) mask of pixels to leave out of the point cloud."""
+        return {}
+
+
+def _observed(obs: dict, key: str, perturbation: str):
+    if key not in obs:
+        raise ValueError(f"{perturbation} needs observation {key!r}, which this environment does not produce")
+    return obs[key]
+
+
+def _unit(rng: np.random.Generator, dims: int = 3) -> np.ndarray:
+    v = rng.normal(size=dims)
+    return v / np.linalg.norm(v)
+
+
+def _camera(model: mujoco.MjModel, name: str) -> int:
+    from gym_bimanual.sensors.cameras import (
+        camera_id,  # lazily: the sensors package is optional
+    )
+
+    try:
+        return camera_id(model, name)
+    except ValueError as error:
+        raise ValueError(f"perturbation names {error}") from None
+
+
 @dataclass(frozen=True)
-class OcclusionPatch:
+class OcclusionPatch(Perturbation):
     """A square of solid colour painted on one camera's image (those pixels also leave the point cloud)."""
 
     camera: str = "top"
@@ -58,9 +102,37 @@ class OcclusionPatch:
         if not 0 < self.size <= 1:
             raise ValueError(f"occlusion_patch.size must be in (0, 1], got {self.size}")
 
+    def on_reset(self, model, episode, rng):
+        _camera(model, self.camera)
+        half = self.size / 2
+        episode["center"] = self.center or tuple(rng.uniform(half, 1 - half, 2))
+
+    def on_observation(self, obs, episode, rng):
+        image = _observed(obs, "pixels", "occlusion_patch").get(self.camera)
+        if image is None:
+            raise ValueError(f"occlusion_patch camera {self.camera!r} is not among the observed cameras")
+        image = image.copy()
+        image[self.mask(episode, image.shape[:2])] = self.color
+        return {**obs, "pixels": {**obs["pixels"], self.camera: image}}
+
+    def excluded_pixels(self, episode, image_size):
+        return {self.camera: self.mask(episode, image_size)}
+
+    def mask(self, episode: dict, image_size: tuple[int, int]) -> np.ndarray:
+        """Bool (H, W): the patch at this episode's centre."""
+        if "center" not in episode:
+            raise RuntimeError("on_reset must run before the occlusion patch is applied")
+        height, width = image_size
+        mask = np.zeros((height, width), dtype=bool)
+        rows, cols = max(1, round(self.size * height)), max(1, round(self.size * width))
+        top = int(np.clip(round(episode["center"][0] * height - rows / 2), 0, height - rows))
+        left = int(np.clip(round(episode["center"][1] * width - cols / 2), 0, width - cols))
+        mask[top : top + rows, left : left + cols] = True
+        return mask
+
 
 @dataclass(frozen=True)
-class TactileFailure:
+class TactileFailure(Perturbation):
     """One arm's two tactile pads fail."""
 
     arm: str = "left"
@@ -76,9 +148,19 @@ class TactileFailure:
         if self.mode not in ("zeros", "noise"):
             raise ValueError(f"tactile_failure.mode must be 'zeros' or 'noise', got {self.mode!r}")
 
+    def on_observation(self, obs, episode, rng):
+        tactile = _observed(obs, "tactile", "tactile_failure").copy()
+        channels = list(ARM_TACTILE_CHANNELS[self.arm])
+        if self.mode == "zeros":
+            tactile[..., channels] = 0.0
+        else:
+            shape = tactile[..., channels].shape
+            tactile[..., channels] = np.abs(rng.normal(0.0, self.noise_mm, shape)).astype(tactile.dtype)
+        return {**obs, "tactile": tactile}
+
 
 @dataclass(frozen=True)
-class ViewpointShift:
+class ViewpointShift(Perturbation):
     """One camera moved and turned a little (a bumped camera mount)."""
 
     camera: str = "top"
@@ -88,9 +170,18 @@ class ViewpointShift:
     rotation_deg: float = 3.0
     """Rotation in degrees about a random axis."""
 
+    def on_reset(self, model, episode, rng):
+        cam = _camera(model, self.camera)
+        model.cam_pos[cam] += self.translation * _unit(rng)
+        turn = np.empty(4)
+        mujoco.mju_axisAngle2Quat(turn, _unit(rng), np.deg2rad(self.rotation_deg))
+        quat = np.empty(4)
+        mujoco.mju_mulQuat(quat, model.cam_quat[cam].copy(), turn)
+        model.cam_quat[cam] = quat
+
 
 @dataclass(frozen=True)
-class Lighting:
+class Lighting(Perturbation):
     """All lights (and the headlight) dimmed or brightened by one random factor per episode."""
 
     brightness: tuple[float, float] = (0.3, 0.6)
@@ -101,9 +192,16 @@ class Lighting:
         if not 0 <= low <= high:
             raise ValueError(f"lighting.brightness must be (low, high) with 0 <= low <= high, got {self.brightness}")
 
+    def on_reset(self, model, episode, rng):
+        factor = episode["brightness"] = float(rng.uniform(*self.brightness))
+        model.light_diffuse[:] *= factor
+        model.light_ambient[:] *= factor
+        model.vis.headlight.diffuse = np.array(model.vis.headlight.diffuse) * factor
+        model.vis.headlight.ambient = np.array(model.vis.headlight.ambient) * factor
+
 
 @dataclass(frozen=True)
-class Push:
+class Push(Perturbation):
     """A sudden horizontal velocity change of an object (an external push) at one control step."""
 
     body: str | None = None
@@ -115,9 +213,26 @@ class Push:
     direction: tuple[float, float, float] | None = None
     """World-frame push direction; ``None``: a random horizontal direction each episode."""
 
+    def on_reset(self, model, episode, rng):
+        body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, self.body)
+        if body < 0:
+            raise ValueError(f"push body {self.body!r} is not in the model")
+        free = [j for j in range(model.body_jntadr[body], model.body_jntadr[body] + model.body_jntnum[body])
+                if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]  # fmt: skip
+        if not free:
+            raise ValueError(f"push body {self.body!r} has no free joint: only free objects can be pushed")
+        direction = np.asarray(self.direction, float) if self.direction is not None else np.append(_unit(rng, 2), 0.0)
+        episode.update(dof=int(model.jnt_dofadr[free[0]]), velocity=self.speed * direction / np.linalg.norm(direction))
+        episode["pushed"] = False
+
+    def on_step(self, data, episode, step):
+        if not episode["pushed"] and step >= self.step:
+            data.qvel[episode["dof"] : episode["dof"] + 3] += episode["velocity"]
+            episode["pushed"] = True
+
 
 @dataclass(frozen=True)
-class DropModality:
+class DropModality(Perturbation):
     """A whole modality lost: its observation is all zeros or all NaN."""
 
     name: str = "rgb"
@@ -133,6 +248,13 @@ class DropModality:
         if self.fill == "nan" and self.name == "rgb":
             raise ValueError("drop_modality: rgb images are uint8 and cannot be NaN; use fill='zeros'")
 
+    def on_observation(self, obs, episode, rng):
+        key = MODALITY_KEYS[self.name]
+        value = _observed(obs, key, "drop_modality")
+        if key == "pixels":
+            return {**obs, key: {cam: np.zeros_like(img) for cam, img in value.items()}}
+        return {**obs, key: np.full_like(value, np.nan if self.fill == "nan" else 0.0)}
+
 
 KINDS = {
     "occlusion_patch": OcclusionPatch,
@@ -142,7 +264,7 @@ KINDS = {
     "push": Push,
     "drop_modality": DropModality,
 }
-"""Perturbation name -> its settings dataclass."""
+"""Perturbation name -> its settings dataclass, in the order their hooks run."""
 
 _NOMINAL: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 """Per model: the unperturbed camera poses and light values, captured the first time a model is perturbed."""
@@ -170,7 +292,7 @@ def parse_perturbations(config: dict | None) -> dict[str, Any]:
         if bad:
             raise ValueError(f"perturbation {name!r} has unknown settings {bad}; it takes {sorted(fields)}")
         parsed[name] = KINDS[name](**{k: tuple(v) if isinstance(v, list) else v for k, v in value.items()})
-    return parsed
+    return {name: parsed[name] for name in KINDS if name in parsed}
 
 
 def _nominal(model: mujoco.MjModel) -> dict[str, np.ndarray]:
@@ -196,20 +318,6 @@ def _restore(model: mujoco.MjModel) -> None:
     model.vis.headlight.ambient = nominal["headlight_ambient"]
 
 
-def _unit(rng: np.random.Generator, dims: int = 3) -> np.ndarray:
-    v = rng.normal(size=dims)
-    return v / np.linalg.norm(v)
-
-
-def _camera(model: mujoco.MjModel, name: str) -> int:
-    cam = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
-    if cam < 0:
-        raise ValueError(
-            f"perturbation names unknown camera {name!r}; cameras: {[model.camera(i).name for i in range(model.ncam)]}"
-        )
-    return cam
-
-
 class Perturbations:
     """The perturbations of one environment: parse once, then call the hooks (see the module doc)."""
 
@@ -221,18 +329,18 @@ class Perturbations:
     ):
         self.settings = parse_perturbations(config)
         self.rng = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-        self.default_push_body = default_push_body
         push = self.settings.get("push")
-        if push is not None and push.body is None and default_push_body is None:
-            raise ValueError("push needs a body: set perturbations['push']['body'] or the environment's default")
-        self._patch_center: tuple[float, float] | None = None
-        self._push_dof: int | None = None
-        self._push_velocity: np.ndarray | None = None
-        self._pushed = False
-        self.brightness: float | None = None
-        """This episode's lighting factor (after ``on_reset``)."""
+        if push is not None and push.body is None:
+            if default_push_body is None:
+                raise ValueError("push needs a body: set perturbations['push']['body'] or the environment's default")
+            self.settings["push"] = dataclasses.replace(push, body=default_push_body)
+        self._episode: dict[str, dict] = {name: {} for name in self.settings}
 
-    # ----------------------------------------------------------------------------------------------- hooks
+    @property
+    def brightness(self) -> float | None:
+        """This episode's lighting factor (after ``on_reset``; None without ``lighting``)."""
+        return self._episode.get("lighting", {}).get("brightness")
+
     def on_reset(
         self,
         model: mujoco.MjModel,
@@ -243,104 +351,25 @@ class Perturbations:
         if rng is not None:
             self.rng = rng
         _restore(model)
-        s = self.settings
-        if "occlusion_patch" in s:
-            patch = s["occlusion_patch"]
-            _camera(model, patch.camera)
-            half = patch.size / 2
-            self._patch_center = patch.center or tuple(self.rng.uniform(half, 1 - half, 2))
-        if "viewpoint_shift" in s:
-            shift = s["viewpoint_shift"]
-            cam = _camera(model, shift.camera)
-            model.cam_pos[cam] += shift.translation * _unit(self.rng)
-            turn = np.empty(4)
-            mujoco.mju_axisAngle2Quat(turn, _unit(self.rng), np.deg2rad(shift.rotation_deg))
-            quat = np.empty(4)
-            mujoco.mju_mulQuat(quat, model.cam_quat[cam].copy(), turn)
-            model.cam_quat[cam] = quat
-        if "lighting" in s:
-            self.brightness = float(self.rng.uniform(*s["lighting"].brightness))
-            model.light_diffuse[:] *= self.brightness
-            model.light_ambient[:] *= self.brightness
-            model.vis.headlight.diffuse = np.array(model.vis.headlight.diffuse) * self.brightness
-            model.vis.headlight.ambient = np.array(model.vis.headlight.ambient) * self.brightness
-        if "push" in s:
-            push = s["push"]
-            name = push.body or self.default_push_body
-            body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)
-            if body < 0:
-                raise ValueError(f"push body {name!r} is not in the model")
-            free = [j for j in range(model.body_jntadr[body], model.body_jntadr[body] + model.body_jntnum[body])
-                    if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]  # fmt: skip
-            if not free:
-                raise ValueError(f"push body {name!r} has no free joint: only free objects can be pushed")
-            self._push_dof = int(model.jnt_dofadr[free[0]])
-            direction = (
-                np.asarray(push.direction, float) if push.direction is not None else np.append(_unit(self.rng, 2), 0.0)
-            )
-            self._push_velocity = push.speed * direction / np.linalg.norm(direction)
-            self._pushed = False
+        for name, perturbation in self.settings.items():
+            self._episode[name] = {}
+            perturbation.on_reset(model, self._episode[name], self.rng)
 
     def on_step(self, model: mujoco.MjModel, data: mujoco.MjData, step: int) -> None:
-        """Before a physics step of control step ``step``: the push, once, at its step."""
-        push = self.settings.get("push")
-        if push is not None and not self._pushed and step >= push.step:
-            data.qvel[self._push_dof : self._push_dof + 3] += self._push_velocity
-            self._pushed = True
+        """Before a physics step of control step ``step`` (the push, once, at its step)."""
+        for name, perturbation in self.settings.items():
+            perturbation.on_step(data, self._episode[name], step)
 
     def on_observation(self, obs: dict) -> dict:
         """A perturbed copy of ``obs`` (arrays that change are copied; the rest are shared)."""
         obs = dict(obs)
-        s = self.settings
-        if "occlusion_patch" in s:
-            patch = s["occlusion_patch"]
-            image = self._observed(obs, "pixels", "occlusion_patch").get(patch.camera)
-            if image is None:
-                raise ValueError(f"occlusion_patch camera {patch.camera!r} is not among the observed cameras")
-            image = image.copy()
-            image[self._patch_mask(image.shape[:2])] = patch.color
-            obs["pixels"] = {**obs["pixels"], patch.camera: image}
-        if "tactile_failure" in s:
-            failure = s["tactile_failure"]
-            tactile = self._observed(obs, "tactile", "tactile_failure").copy()
-            channels = list(ARM_TACTILE_CHANNELS[failure.arm])
-            if failure.mode == "zeros":
-                tactile[..., channels] = 0.0
-            else:
-                shape = tactile[..., channels].shape
-                tactile[..., channels] = np.abs(self.rng.normal(0.0, failure.noise_mm, shape)).astype(tactile.dtype)
-            obs["tactile"] = tactile
-        if "drop_modality" in s:
-            drop = s["drop_modality"]
-            key = MODALITY_KEYS[drop.name]
-            value = self._observed(obs, key, "drop_modality")
-            if key == "pixels":
-                obs[key] = {cam: np.zeros_like(img) for cam, img in value.items()}
-            else:
-                obs[key] = np.full_like(value, np.nan if drop.fill == "nan" else 0.0)
+        for name, perturbation in self.settings.items():
+            obs = perturbation.on_observation(obs, self._episode[name], self.rng)
         return obs
 
     def excluded_pixels(self, image_size: tuple[int, int]) -> dict[str, np.ndarray]:
         """Per camera, a bool (H, W) mask of the pixels this episode's occlusion patch hides (empty: none)."""
-        if "occlusion_patch" not in self.settings:
-            return {}
-        return {self.settings["occlusion_patch"].camera: self._patch_mask(image_size)}
-
-    # ----------------------------------------------------------------------------------------------- helpers
-    def _patch_mask(self, image_size: tuple[int, int]) -> np.ndarray:
-        if self._patch_center is None:
-            raise RuntimeError("on_reset must run before the occlusion patch is applied")
-        height, width = image_size
-        size = self.settings["occlusion_patch"].size
-        mask = np.zeros((height, width), dtype=bool)
-        rows, cols = max(1, round(size * height)), max(1, round(size * width))
-        top = int(np.clip(round(self._patch_center[0] * height - rows / 2), 0, height - rows))
-        left = int(np.clip(round(self._patch_center[1] * width - cols / 2), 0, width - cols))
-        mask[top : top + rows, left : left + cols] = True
-        return mask
-
-    @staticmethod
-    def _observed(obs: dict, key: str, perturbation: str):
-        if key not in obs:
-            raise ValueError(f"{perturbation} needs observation {key!r}, which this environment does not produce")
-        return obs[key]
+        masks: dict[str, np.ndarray] = {}
+        for name, perturbation in self.settings.items():
+            masks.update(perturbation.excluded_pixels(self._episode[name], image_size))
+        return masks

@@ -33,6 +33,7 @@ from gym_bimanual.constants import (  # noqa: F401  (the action layout, also rea
     ARMS,
     GRIPPER_INDICES,
 )
+from gym_bimanual.geometry import quat_from_yaw
 
 # robosuite_models' __init__ imports robosuite (not installed): locate the package without importing it.
 ASSETS_DIR = os.path.join(importlib.util.find_spec("robosuite_models").submodule_search_locations[0], "assets")
@@ -146,10 +147,6 @@ def _arm_spec() -> mujoco.MjSpec:
     return arm
 
 
-def _yaw_quat(yaw: float) -> list[float]:
-    return [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
-
-
 def look_at_quat(pos, target) -> np.ndarray:
     """Quaternion of a MuJoCo camera at ``pos`` looking at ``target`` (camera -z forward, +y up-ish)."""
     forward = np.asarray(target, float) - np.asarray(pos, float)
@@ -189,7 +186,7 @@ def add_arms(spec: mujoco.MjSpec, stiffness: ArmStiffness = ArmStiffness()) -> N
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC  # the arm asset's contact settings
     spec.option.impratio = 10.0
     for arm in ARMS:
-        frame = spec.worldbody.add_frame(pos=ARM_BASE_POS[arm], quat=_yaw_quat(ARM_BASE_YAW[arm]))
+        frame = spec.worldbody.add_frame(pos=ARM_BASE_POS[arm], quat=quat_from_yaw(ARM_BASE_YAW[arm]))
         frame.attach_body(_arm_spec().body("arm_mount"), f"{arm}/", "")
         for body in spec.body(BASE_BODIES[arm]).find_all(mujoco.mjtObj.mjOBJ_BODY):
             body.gravcomp = 1.0

@@ -34,9 +34,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE, OBS_STR
-
 from gym_bimanual.constants import STATE_NAMES
+from lerobot.utils.constants import (
+    ACTION,
+    OBS_ENV_STATE,
+    OBS_IMAGES,
+    OBS_STATE,
+    OBS_STR,
+)
 
 JOURNAL = "meta/hemidiff_journal.json"
 """Journal path inside the dataset root."""
@@ -71,7 +76,7 @@ def features_for(observation_space) -> dict[str, dict]:
         if key not in NOT_SENSOR_KEYS and space.shape is not None:
             features[f"{OBS_STR}.{key}"] = {
                 "dtype": "float32",
-                "shape": spaces[key].shape,
+                "shape": space.shape,
                 "names": None,
             }
     features[ACTION] = {"dtype": "float32", "shape": (dim,), "names": names}
@@ -87,7 +92,7 @@ def frame_from(obs: dict, action: np.ndarray, task: str) -> dict[str, Any]:
         frame[f"{OBS_IMAGES}.{cam}"] = image
     for key, value in obs.items():
         if key not in NOT_SENSOR_KEYS and not isinstance(value, dict):
-            frame[f"{OBS_STR}.{key}"] = np.asarray(obs[key], dtype=np.float32)
+            frame[f"{OBS_STR}.{key}"] = np.asarray(value, dtype=np.float32)
     frame[ACTION] = np.asarray(action, dtype=np.float32)
     frame["task"] = task
     return frame

@@ -237,3 +237,28 @@ def test_through_the_env_perturbations_are_reproducible_by_seed():
     assert not np.array_equal(first["pixels"]["top"], other["pixels"]["top"])
     assert (first["pixels"]["top"] == 0).all(axis=-1).sum() >= round(0.4 * 48) * round(0.4 * 64)
     assert first["tactile"][..., 2:].any() and not first["tactile"][..., :2].any()  # open grippers: only noise
+
+
+def test_each_perturbation_class_carries_its_behaviour():
+    from gym_bimanual.perturbations import KINDS, DropModality, Perturbation, TactileFailure
+
+    assert all(issubclass(kind, Perturbation) for kind in KINDS.values())
+    obs = fake_obs()
+    out = TactileFailure(arm="left").on_observation(obs, {}, np.random.default_rng(0))
+    assert np.all(out["tactile"][..., :2] == 0) and np.array_equal(out["tactile"][..., 2:], obs["tactile"][..., 2:])
+    assert np.isnan(DropModality("pointcloud", "nan").on_observation(obs, {}, None)["pointcloud"]).all()
+    assert out["pixels"] is obs["pixels"]  # untouched entries are shared, not copied
+
+
+def test_hooks_run_in_a_fixed_order_whatever_the_config_order():
+    one = {"lighting": {}, "occlusion_patch": {"camera": "top"}, "viewpoint_shift": {"camera": "side"}}
+    two = dict(reversed(list(one.items())))
+    draws = []
+    for config in (one, two):
+        p = Perturbations(config, 5)
+        model = scene()
+        p.on_reset(model, mujoco.MjData(model))
+        draws.append((p.brightness, p.excluded_pixels((96, 128))["top"].copy(), model.cam_pos.copy()))
+    assert draws[0][0] == draws[1][0]
+    np.testing.assert_array_equal(draws[0][1], draws[1][1])
+    np.testing.assert_array_equal(draws[0][2], draws[1][2])

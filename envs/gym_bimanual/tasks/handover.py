@@ -28,8 +28,8 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import FALL_HEIGHT, BimanualEnv, TaskStatus
-from gym_bimanual.geometry import quat_from_yaw, tilt_deg
+from gym_bimanual.base_env import LIFTED, OBJECT_FRICTION, BimanualEnv, TaskStatus
+from gym_bimanual.geometry import tilt_deg
 
 BAR_BODY = "bar"
 BAR_HALF = (0.12, 0.015, 0.015)
@@ -40,9 +40,6 @@ BAR_CENTRE = (-0.2, 0.0)
 """Mean spawn position (m) of the bar centre."""
 TARGET_CENTRE = (0.15, 0.0)
 """Mean position (m) of the target disc."""
-TARGET_RADIUS = 0.05
-LIFTED = 0.04
-"""Height (m) above rest at which the bar counts as lifted."""
 
 
 @dataclass(frozen=True)
@@ -79,8 +76,7 @@ class HandoverEnv(BimanualEnv):
         return 4 if self.difficulty.place_on_target else 3
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
-        bar = spec.worldbody.add_body(name=BAR_BODY)
-        bar.add_freejoint(name="bar/free")
+        bar = self.add_free_body(spec, BAR_BODY)
         bar.add_geom(
             name="bar/geom",
             type=mujoco.mjtGeom.mjGEOM_BOX,
@@ -88,32 +84,21 @@ class HandoverEnv(BimanualEnv):
             mass=0.15,
             rgba=[0.85, 0.2, 0.2, 1],
             condim=4,
-            friction=[1.0, 0.005, 0.0001],
+            friction=OBJECT_FRICTION,
         )
-        target = spec.worldbody.add_body(name="target", mocap=True)
-        target.add_geom(
-            name="target/disc",
-            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-            size=[TARGET_RADIUS, 0.0005, 0],
-            contype=0,
-            conaffinity=0,
-            rgba=[0.2, 0.8, 0.3, 1],
-        )
+        self.add_target_disc(spec)
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
-        xy = np.asarray(BAR_CENTRE) + rng.uniform(-1, 1, 2) * np.asarray(d.bar_xy_range)
-        yaw = np.deg2rad(rng.uniform(-d.bar_yaw_range_deg, d.bar_yaw_range_deg))
-        adr = self.model.joint("bar/free").qposadr[0]
-        self.data.qpos[adr : adr + 7] = [xy[0], xy[1], BAR_HALF[2], *quat_from_yaw(yaw)]
-        target_xy = np.asarray(TARGET_CENTRE) + rng.uniform(-1, 1, 2) * np.asarray(d.target_xy_range)
-        self.data.mocap_pos[self.model.body("target").mocapid[0]] = [target_xy[0], target_xy[1], 0.0005]
+        xy, yaw = self._sample_planar_pose(rng, BAR_CENTRE, d.bar_xy_range, d.bar_yaw_range_deg)
+        self._place_free_body(BAR_BODY, xy, BAR_HALF[2], yaw)
+        self._place_target(self._sample_xy(rng, TARGET_CENTRE, d.target_xy_range))
         self._bar_geoms = self._body_geoms(BAR_BODY)
         self._handed_over = False
 
     def privileged_state(self) -> dict[str, np.ndarray]:
         """``bar_pose`` (7: xyz + wxyz quaternion) and ``target_pos`` (3, on the table surface)."""
-        return {"bar_pose": self.body_pose(BAR_BODY), "target_pos": self.data.body("target").xpos.copy()}
+        return {"bar_pose": self.body_pose(BAR_BODY), "target_pos": self.target_pos()}
 
     def _evaluate(self) -> TaskStatus:
         d = self.difficulty
@@ -128,7 +113,7 @@ class HandoverEnv(BimanualEnv):
         lifted = height > LIFTED
         if right and lifted and not left_touch:
             self._handed_over = True
-        target_error = float(np.linalg.norm(pose[:2] - self.data.body("target").xpos[:2]))
+        target_error = float(np.linalg.norm(pose[:2] - self.target_pos()[:2]))
         placed = (
             self._handed_over
             and target_error <= d.target_tolerance
@@ -136,22 +121,18 @@ class HandoverEnv(BimanualEnv):
             and tilt_deg(pose[3:]) < 15.0
             and not left_touch
         )
-        if d.place_on_target and placed:
-            stage, progress = 4, 0.0
-        elif self._handed_over:
-            stage, progress = 3, float(np.exp(-5.0 * target_error))
-        elif left and right:
-            stage, progress = 2, 0.5
-        elif left and lifted:
-            stage, progress = 1, 0.5 * float(right)
-        else:
-            reach = np.linalg.norm(self.tcp_pose("left")[:3, 3] - pose[:3])
-            stage, progress = 0, float(np.exp(-5.0 * reach))
+        stage, progress = self.stage_ladder(
+            (d.place_on_target and placed, 4, 0.0),
+            (self._handed_over, 3, np.exp(-5.0 * target_error)),
+            (left and right, 2, 0.5),
+            (left and lifted, 1, 0.5 * float(right)),
+            (True, 0, self._reach_progress(("left", pose[:3]))),
+        )
         success = stage == self.num_stages and (d.place_on_target or (right and lifted and not left_touch))
         return TaskStatus(
             stage=stage,
             success=success,
             progress=progress,
-            failed=bool(pose[2] < FALL_HEIGHT),
+            failed=self._fell(BAR_BODY),
             extra={"target_error": target_error, "handed_over": self._handed_over},
         )

@@ -27,8 +27,8 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import FALL_HEIGHT, BimanualEnv, TaskStatus
-from gym_bimanual.geometry import quat_from_yaw, tilt_deg
+from gym_bimanual.base_env import OBJECT_FRICTION, BimanualEnv, TaskStatus
+from gym_bimanual.geometry import tilt_deg
 
 TRAY_BODY = "tray"
 PLATE_HALF = (0.11, 0.08, 0.006)
@@ -69,8 +69,7 @@ class LiftTrayEnv(BimanualEnv):
     }
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
-        tray = spec.worldbody.add_body(name=TRAY_BODY)
-        tray.add_freejoint(name="tray/free")
+        tray = self.add_free_body(spec, TRAY_BODY)
         tray.add_geom(
             name="tray/plate", type=mujoco.mjtGeom.mjGEOM_BOX, size=PLATE_HALF, mass=0.25, rgba=[0.2, 0.5, 0.8, 1]
         )
@@ -83,15 +82,13 @@ class LiftTrayEnv(BimanualEnv):
                 mass=0.05,
                 rgba=[0.9, 0.6, 0.1, 1],
                 condim=4,
-                friction=[1.0, 0.005, 0.0001],
+                friction=OBJECT_FRICTION,
             )
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
-        xy = rng.uniform(-1.0, 1.0, 2) * np.asarray(d.xy_range)
-        yaw = np.deg2rad(rng.uniform(-d.yaw_range_deg, d.yaw_range_deg))
-        adr = self.model.joint("tray/free").qposadr[0]
-        self.data.qpos[adr : adr + 7] = [xy[0], xy[1], PLATE_HALF[2], *quat_from_yaw(yaw)]
+        xy, yaw = self._sample_planar_pose(rng, (0.0, 0.0), d.xy_range, d.yaw_range_deg)
+        self._place_free_body(TRAY_BODY, xy, PLATE_HALF[2], yaw)
         self._rest_z = PLATE_HALF[2]
         self._tray_geoms = self._body_geoms(TRAY_BODY)
         self._post_geoms = {arm: {self.model.geom(g).id} for arm, g in POST_GEOMS.items()}
@@ -112,22 +109,17 @@ class LiftTrayEnv(BimanualEnv):
         tilt = tilt_deg(pose[3:])
         level = tilt <= d.max_tilt_deg
         grasped = all(self._arm_grasps(arm, self._post_geoms[arm]) for arm in ("left", "right"))
-        if grasped and height >= d.lift_height and level:
-            stage, progress = 3, 0.0
-        elif grasped and height >= 0.5 * d.lift_height:
-            stage, progress = 2, (height - 0.5 * d.lift_height) / (0.5 * d.lift_height)
-        elif grasped:
-            stage, progress = 1, height / (0.5 * d.lift_height)
-        else:
-            reach = [
-                np.linalg.norm(self.tcp_pose(arm)[:3, 3] - self.data.geom(POST_GEOMS[arm]).xpos)
-                for arm in ("left", "right")
-            ]
-            stage, progress = 0, float(np.exp(-5.0 * np.mean(reach)))
+        half = 0.5 * d.lift_height
+        stage, progress = self.stage_ladder(
+            (grasped and height >= d.lift_height and level, 3, 0.0),
+            (grasped and height >= half, 2, (height - half) / half),
+            (grasped, 1, height / half),
+            (True, 0, self._reach_progress(*((arm, self.data.geom(POST_GEOMS[arm]).xpos) for arm in ("left", "right")))),
+        )
         return TaskStatus(
             stage=stage,
             success=stage == 3,
-            progress=float(progress),
-            failed=bool(pose[2] < FALL_HEIGHT),
+            progress=progress,
+            failed=self._fell(TRAY_BODY),
             extra={"tray_height": float(height), "tray_tilt_deg": float(tilt)},
         )

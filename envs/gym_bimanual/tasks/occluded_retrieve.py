@@ -33,7 +33,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import FALL_HEIGHT, BimanualEnv, TaskStatus
+from gym_bimanual.base_env import LIFTED, OBJECT_FRICTION, BimanualEnv, TaskStatus
 from gym_bimanual.geometry import quat_from_yaw, quat_to_mat
 
 CUBE_BODY, OCCLUDER_BODY = "cube", "occluder"
@@ -49,9 +49,8 @@ OCCLUDER_CENTRE = (-0.04, 0.0)
 """Mean spawn position (m) of the occluder (and the cube under it)."""
 TARGET_CENTRE = (0.22, 0.08)
 """Mean position (m) of the target disc."""
-TARGET_RADIUS = 0.05
-LIFTED = 0.04
-"""Height (m) above rest at which the occluder counts as lifted."""
+TARGET_XY_RANGE = (0.03, 0.04)
+"""Half-range (m) of the target's x and y around ``TARGET_CENTRE``."""
 
 
 @dataclass(frozen=True)
@@ -91,9 +90,7 @@ class OccludedRetrieveEnv(BimanualEnv):
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
         box = mujoco.mjtGeom.mjGEOM_BOX
-        friction = [1.0, 0.005, 0.0001]
-        cube = spec.worldbody.add_body(name=CUBE_BODY)
-        cube.add_freejoint(name="cube/free")
+        cube = self.add_free_body(spec, CUBE_BODY)
         cube.add_geom(
             name="cube/geom",
             type=box,
@@ -101,10 +98,9 @@ class OccludedRetrieveEnv(BimanualEnv):
             mass=0.05,
             rgba=[0.9, 0.1, 0.6, 1],
             condim=4,
-            friction=friction,
+            friction=OBJECT_FRICTION,
         )
-        hood = spec.worldbody.add_body(name=OCCLUDER_BODY)
-        hood.add_freejoint(name="occluder/free")
+        hood = self.add_free_body(spec, OCCLUDER_BODY)
         hx, hy, hz, w = *HOOD_HALF, HOOD_WALL
         parts = (
             ("roof", (hx, hy, w), (0, 0, hz - w)),
@@ -122,30 +118,18 @@ class OccludedRetrieveEnv(BimanualEnv):
                 mass=0.04,
                 rgba=[0.45, 0.45, 0.5, 1] if name != "handle" else [0.9, 0.6, 0.1, 1],
                 condim=4,
-                friction=friction,
+                friction=OBJECT_FRICTION,
             )
-        target = spec.worldbody.add_body(name="target", mocap=True)
-        target.add_geom(
-            name="target/disc",
-            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-            size=[TARGET_RADIUS, 0.0005, 0],
-            contype=0,
-            conaffinity=0,
-            rgba=[0.2, 0.8, 0.3, 1],
-        )
+        self.add_target_disc(spec)
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
-        xy = np.asarray(OCCLUDER_CENTRE) + rng.uniform(-1, 1, 2) * np.asarray(d.occluder_xy_range)
-        yaw = np.deg2rad(rng.uniform(-d.occluder_yaw_range_deg, d.occluder_yaw_range_deg))
-        adr = self.model.joint("occluder/free").qposadr[0]
-        self.data.qpos[adr : adr + 7] = [xy[0], xy[1], HOOD_HALF[2], *quat_from_yaw(yaw)]
+        xy, yaw = self._sample_planar_pose(rng, OCCLUDER_CENTRE, d.occluder_xy_range, d.occluder_yaw_range_deg)
+        self._place_free_body(OCCLUDER_BODY, xy, HOOD_HALF[2], yaw)
         offset = quat_to_mat(quat_from_yaw(yaw))[:2, :2] @ (rng.uniform(-1, 1, 2) * d.cube_offset_range)
         cube_yaw = yaw + np.deg2rad(rng.uniform(-10.0, 10.0))
-        adr = self.model.joint("cube/free").qposadr[0]
-        self.data.qpos[adr : adr + 7] = [xy[0] + offset[0], xy[1] + offset[1], CUBE_HALF, *quat_from_yaw(cube_yaw)]
-        target_xy = np.asarray(TARGET_CENTRE) + rng.uniform(-1, 1, 2) * np.array([0.03, 0.04])
-        self.data.mocap_pos[self.model.body("target").mocapid[0]] = [target_xy[0], target_xy[1], 0.0005]
+        self._place_free_body(CUBE_BODY, xy + offset, CUBE_HALF, cube_yaw)
+        self._place_target(self._sample_xy(rng, TARGET_CENTRE, TARGET_XY_RANGE))
         self._geoms = {b: self._body_geoms(b) for b in (CUBE_BODY, OCCLUDER_BODY)}
         self._retrieved = False
 
@@ -156,7 +140,7 @@ class OccludedRetrieveEnv(BimanualEnv):
             "cube_pose": self.body_pose(CUBE_BODY),
             "occluder_pose": self.body_pose(OCCLUDER_BODY),
             "handle": self.data.geom("occluder/handle").xpos.copy(),
-            "target_pos": self.data.body("target").xpos.copy(),
+            "target_pos": self.target_pos(),
         }
 
     def _evaluate(self) -> TaskStatus:
@@ -166,27 +150,21 @@ class OccludedRetrieveEnv(BimanualEnv):
         occluder_held = occluder_lifted and self._arm_grasps("left", self._geoms[OCCLUDER_BODY])
         cube_grasped = self._arm_grasps("right", self._geoms[CUBE_BODY])
         height = cube[2] - CUBE_HALF
-        target_error = float(np.linalg.norm(cube[:2] - self.data.body("target").xpos[:2]))
+        target_error = float(np.linalg.norm(cube[:2] - self.target_pos()[:2]))
         retrieved_now = cube_grasped and height >= d.retrieve_height
         self._retrieved |= retrieved_now
         placed = self._retrieved and target_error <= d.target_tolerance and height < 0.005
-        if d.place_on_target and placed:
-            stage, progress = 4, 0.0
-        elif self._retrieved:
-            stage, progress = 3, float(np.exp(-5.0 * target_error))
-        elif cube_grasped:
-            stage, progress = 2, float(np.clip(height / d.retrieve_height, 0.0, 1.0))
-        elif occluder_held:
-            reach = np.linalg.norm(self.tcp_pose("right")[:3, 3] - cube[:3])
-            stage, progress = 1, float(np.exp(-5.0 * reach))
-        else:
-            reach = np.linalg.norm(self.tcp_pose("left")[:3, 3] - self.data.geom("occluder/handle").xpos)
-            stage, progress = 0, float(np.exp(-5.0 * reach))
-        fell = min(self.data.body(b).xpos[2] for b in (CUBE_BODY, OCCLUDER_BODY)) < FALL_HEIGHT
+        stage, progress = self.stage_ladder(
+            (d.place_on_target and placed, 4, 0.0),
+            (self._retrieved, 3, np.exp(-5.0 * target_error)),
+            (cube_grasped, 2, np.clip(height / d.retrieve_height, 0.0, 1.0)),
+            (occluder_held, 1, self._reach_progress(("right", cube[:3]))),
+            (True, 0, self._reach_progress(("left", self.data.geom("occluder/handle").xpos))),
+        )
         return TaskStatus(
             stage=stage,
             success=placed if d.place_on_target else retrieved_now,
             progress=progress,
-            failed=bool(fell),
+            failed=self._fell(CUBE_BODY, OCCLUDER_BODY),
             extra={"target_error": target_error, "cube_height": float(height)},
         )

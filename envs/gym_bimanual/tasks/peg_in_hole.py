@@ -30,8 +30,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import FALL_HEIGHT, BimanualEnv, TaskStatus
-from gym_bimanual.geometry import quat_from_yaw
+from gym_bimanual.base_env import LIFTED, OBJECT_FRICTION, BimanualEnv, TaskStatus
 
 PEG_BODY, SOCKET_BODY = "peg", "socket"
 PEG_HALF = (0.07, 0.011, 0.011)
@@ -42,8 +41,6 @@ WALL = 0.006
 """Socket wall thickness (m)."""
 SOCKET_CENTRE, PEG_CENTRE = (-0.2, 0.0), (0.2, 0.0)
 """Mean spawn positions (m)."""
-LIFTED = 0.04
-"""Height (m) above rest at which an object counts as lifted."""
 
 
 @dataclass(frozen=True)
@@ -81,14 +78,12 @@ class PegInHoleEnv(BimanualEnv):
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
         box = mujoco.mjtGeom.mjGEOM_BOX
-        friction = [1.0, 0.005, 0.0001]
-        peg = spec.worldbody.add_body(name=PEG_BODY)
-        peg.add_freejoint(name="peg/free")
+        friction = OBJECT_FRICTION
+        peg = self.add_free_body(spec, PEG_BODY)
         peg.add_geom(
             name="peg/geom", type=box, size=PEG_HALF, mass=0.08, rgba=[0.9, 0.8, 0.1, 1], condim=4, friction=friction
         )
-        socket = spec.worldbody.add_body(name=SOCKET_BODY)
-        socket.add_freejoint(name="socket/free")
+        socket = self.add_free_body(spec, SOCKET_BODY)
         h, L = self.hole_half, SOCKET_HALF_LENGTH
         for name, size, pos in (
             ("top", (L, h + WALL, WALL / 2), (0, 0, h + WALL / 2)),
@@ -109,15 +104,10 @@ class PegInHoleEnv(BimanualEnv):
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
-        for body, centre, rest_z in (
-            (SOCKET_BODY, SOCKET_CENTRE, self.hole_half + WALL),
-            (PEG_BODY, PEG_CENTRE, PEG_HALF[2]),
-        ):
-            xy = np.asarray(centre) + rng.uniform(-1, 1, 2) * np.asarray(d.xy_range)
-            yaw = np.deg2rad(rng.uniform(-d.yaw_range_deg, d.yaw_range_deg))
-            adr = self.model.joint(f"{body}/free").qposadr[0]
-            self.data.qpos[adr : adr + 7] = [xy[0], xy[1], rest_z, *quat_from_yaw(yaw)]
         self._rest = {SOCKET_BODY: self.hole_half + WALL, PEG_BODY: PEG_HALF[2]}
+        for body, centre in ((SOCKET_BODY, SOCKET_CENTRE), (PEG_BODY, PEG_CENTRE)):
+            xy, yaw = self._sample_planar_pose(rng, centre, d.xy_range, d.yaw_range_deg)
+            self._place_free_body(body, xy, self._rest[body], yaw)
         self._geoms = {b: self._body_geoms(b) for b in (PEG_BODY, SOCKET_BODY)}
 
     def privileged_state(self) -> dict[str, np.ndarray]:
@@ -150,22 +140,17 @@ class PegInHoleEnv(BimanualEnv):
         goal_error = float(np.linalg.norm([max(0.0, d.insert_depth - depth), *local[1:]]))
         inside = depth >= d.insert_depth and np.all(np.abs(local[1:]) < self.hole_half) and angle < 10.0
         aligned = -0.03 < depth and lateral < 1.5 * self.hole_half and angle < 10.0
-        if socket_held and inside:
-            stage, progress = 4, 0.0
-        elif socket_held and peg_held and aligned:
-            stage, progress = 3, float(np.clip(depth / d.insert_depth, 0.0, 1.0))
-        elif socket_held and peg_held:
-            stage, progress = 2, float(np.exp(-5.0 * goal_error))
-        elif socket_held:
-            stage, progress = 1, float(self._arm_grasps("right", self._geoms[PEG_BODY])) * 0.5
-        else:
-            reach = np.linalg.norm(self.tcp_pose("left")[:3, 3] - self.data.body(SOCKET_BODY).xpos)
-            stage, progress = 0, float(np.exp(-5.0 * reach))
-        fell = min(self.data.body(b).xpos[2] for b in (PEG_BODY, SOCKET_BODY)) < FALL_HEIGHT
+        stage, progress = self.stage_ladder(
+            (socket_held and inside, 4, 0.0),
+            (socket_held and peg_held and aligned, 3, np.clip(depth / d.insert_depth, 0.0, 1.0)),
+            (socket_held and peg_held, 2, np.exp(-5.0 * goal_error)),
+            (socket_held, 1, float(self._arm_grasps("right", self._geoms[PEG_BODY])) * 0.5),
+            (True, 0, self._reach_progress(("left", self.data.body(SOCKET_BODY).xpos))),
+        )
         return TaskStatus(
             stage=stage,
             success=stage == 4,
             progress=progress,
-            failed=bool(fell),
+            failed=self._fell(PEG_BODY, SOCKET_BODY),
             extra={"relative_pose_error": goal_error, "insert_depth": float(depth)},
         )

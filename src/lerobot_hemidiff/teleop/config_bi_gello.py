@@ -2,12 +2,10 @@
 
 from dataclasses import dataclass, field
 
+from gym_bimanual.constants import ARM_JOINT_NAMES, ARMS
 from lerobot.teleoperators.config import TeleoperatorConfig
 
-from gym_bimanual.constants import ARM_JOINT_NAMES, ARMS
-
 from .safety import DEFAULT_MAX_START_DELTA, DEFAULT_RAMP_STEPS
-
 
 ARM_MOTOR_NAMES = (*ARM_JOINT_NAMES, "gripper")
 """One GELLO arm's servos in bus order: the six joints, then the gripper trigger."""
