@@ -488,7 +488,8 @@ def inference_section(result: dict, prov: dict, settings: dict) -> dict:
     notes = ["DDPM-100 / DDIM-k per chunk: " + ", ".join(f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()),
              "Checks: " + json.dumps(result["meta"])]
     return schema.section("inference", "Inference, ms per action chunk (batch 1)", columns, list(rows.values()),
-                          provenance=prov, settings=settings, notes=notes)
+                          provenance=prov, settings=settings, notes=notes,
+                          extra={"ddpm_over_ddim": result["ddpm_over_ddim"], "checks": result["meta"]})
 
 
 def training_section(result: dict, prov: dict, settings: dict) -> dict:

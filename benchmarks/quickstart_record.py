@@ -81,7 +81,7 @@ def section(runs: list[dict], prov: dict) -> dict:
         run["success_count"] = sum(run["successes"])
         run["max_rewards_text"] = ", ".join(f"{r:.2f}" for r in run["max_rewards"])
     return schema.section(
-        "runs", "Measured runs, oldest first", COLUMNS, runs, provenance=prov, settings={"reward_meaning": REWARD_MEANING},
+        "runs", "Measured runs, oldest first", COLUMNS, runs, provenance=prov,
         description="Each run: `hemidiff-quickstart` (scripted demos -> `lerobot-train --policy.type=hemidiff` -> "
         "`lerobot-eval --env.type=bimanual`), recorded by `benchmarks/quickstart_record.py`. " + REWARD_MEANING + ".",
         notes=[f"**{run['label']}**: {run['note']}" for run in runs if run.get("note")])

@@ -10,6 +10,7 @@ never edited by hand). `results.json`:
          "settings": {...},              # the run's parameters
          "columns": [{"key": "config", "label": "config", "fmt": "{config}"}, ...],
          "rows": [{...}, ...],           # measured values (and derived ones the table shows)
+         "extra": {...},                 # measured values that are not rows (checks, ratios across rows)
          "notes": ["...", ...]}]}
 
 A column's `fmt` is a `str.format` template over its row (`"{median_ms:.0f} ({ratio:.2f}x)"`); a field that is
@@ -36,12 +37,13 @@ def column(key: str, label: str | None = None, fmt: str | None = None) -> dict:
 
 
 def section(name: str, title: str, columns: list[dict], rows: list[dict], *, provenance: dict,
-            description: str = "", settings: dict | None = None, notes: list[str] | tuple = ()) -> dict:
+            description: str = "", settings: dict | None = None, notes: list[str] | tuple = (),
+            extra: dict | None = None) -> dict:
     keys = {c["key"] for c in columns}
     if len(keys) != len(columns):
         raise ValueError(f"section {name!r}: column keys repeat: {[c['key'] for c in columns]}")
     return {"name": name, "title": title, "description": description, "provenance": provenance,
-            "settings": settings or {}, "columns": columns, "rows": rows, "notes": list(notes)}
+            "settings": settings or {}, "columns": columns, "rows": rows, "extra": extra or {}, "notes": list(notes)}
 
 
 def result(suite: str, title: str, sections: list[dict], description: str = "") -> dict:

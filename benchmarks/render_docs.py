@@ -1,0 +1,116 @@
+"""Fill the result tables of README.md, docs/*.md and benchmarks/README.md from benchmarks/results/.
+
+    .venv/bin/python -m benchmarks.render_docs           # rewrite every generated block
+    .venv/bin/python -m benchmarks.render_docs --check   # exit 1 and name the blocks that differ from the results
+
+A generated block sits between two markers; everything between them is replaced:
+
+    <!-- results:latency/inference -->                           a section's table, every column
+    <!-- results:latency/inference columns=variant,DDIM-10_ms --> only these columns, in this order
+    <!-- results:index -->                                        benchmarks/README.md's list of suites
+    <!-- /results -->
+
+The table is `benchmarks.schema.table` of that section, the same rendering as the suite's report.md, followed by
+one line naming its source. `tests/test_benchmark_docs.py` runs the check.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import re
+import sys
+from pathlib import Path
+
+from benchmarks import schema
+from benchmarks.provenance import ROOT
+
+DOCUMENTS = ("README.md", "docs/*.md", "benchmarks/README.md")
+SUITES = ("scripted_success", "env_speed", "data_loading", "training_speed", "latency", "few_step_sampling",
+          "coordination", "quickstart")
+"""The suites on the shared schema (benchmarks/<suite>.py writes benchmarks/results/<suite>/), in index order."""
+BLOCK = re.compile(r"(<!-- results:(?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- /results -->)", re.DOTALL)
+
+
+def documents() -> list[Path]:
+    return sorted({p for pattern in DOCUMENTS for p in ROOT.glob(pattern)})
+
+
+def section_block(spec: str, results: Path) -> str:
+    where, _, options = spec.partition(" ")
+    suite, _, name = where.partition("/")
+    columns = None
+    for option in options.split():
+        key, _, value = option.partition("=")
+        if key != "columns":
+            raise ValueError(f"results:{spec}: unknown option {key!r} (known: columns)")
+        columns = value.split(",")
+    sec = schema.get_section(schema.load(results / suite / "results.json"), name)
+    source = f"benchmarks/results/{suite}/report.md"
+    return (schema.table(sec, columns) + f"\n\nFrom [{source}]({{root}}{source}) (`{name}`; "
+            f"{schema.provenance_line(sec['provenance']).split(';')[0].removeprefix('Command: ')}).\n")
+
+
+def documented_command(suite: str) -> str:
+    """The first `-m benchmarks.<suite>` command of the script's docstring."""
+    doc = ast.get_docstring(ast.parse((ROOT / "benchmarks" / f"{suite}.py").read_text())) or ""
+    lines = [line.strip() for line in doc.splitlines()]
+    return next((line for line in lines if f"-m benchmarks.{suite}" in line), f"python -m benchmarks.{suite}")
+
+
+def cost(sec: dict) -> str:
+    prov = sec["provenance"]
+    if prov.get("wall_s") is None:
+        return f"{sec['name']}: not recorded"
+    how = f" ({prov['wall_s_from']})" if prov.get("wall_s_from") else ""
+    return f"{sec['name']}: {prov['wall_s'] / 60:.1f} min{how}"
+
+
+def index_block(results: Path) -> str:
+    lines = ["| suite | command | measures | measured cost (wall time of the committed run) |", "|---|---|---|---|"]
+    for suite in SUITES:
+        doc = ast.get_docstring(ast.parse((ROOT / "benchmarks" / f"{suite}.py").read_text())) or ""
+        res = schema.load(results / suite / "results.json")
+        lines.append(f"| [{suite}]({{root}}benchmarks/results/{suite}/report.md) | `{documented_command(suite)}` | "
+                     f"{doc.splitlines()[0]} | {'; '.join(cost(s) for s in res['sections'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def render(text: str, document: Path, results: Path = schema.RESULTS) -> str:
+    """`text` with every generated block rebuilt from `results`; links made relative to `document`."""
+    root = "../" * (len(document.resolve().relative_to(ROOT).parts) - 1)
+
+    def block(match: re.Match) -> str:
+        spec = match["spec"].strip()
+        body = index_block(results) if spec == "index" else section_block(spec, results)
+        return match.group(1) + body.replace("{root}", root) + match.group(4)
+
+    return BLOCK.sub(block, text)
+
+
+def stale(results: Path = schema.RESULTS) -> list[str]:
+    """The documents whose generated blocks differ from what `results` renders."""
+    return [str(doc.relative_to(ROOT)) for doc in documents()
+            if render(doc.read_text(), doc, results) != doc.read_text()]
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only report documents that differ; exit 1 if any")
+    args = parser.parse_args(argv)
+    if args.check:
+        differ = stale()
+        if differ:
+            sys.exit("result tables differ from benchmarks/results/ in: " + ", ".join(differ)
+                     + " (run python -m benchmarks.render_docs)")
+        return
+    for doc in documents():
+        text = doc.read_text()
+        new = render(text, doc)
+        if new != text:
+            doc.write_text(new)
+            print(f"updated {doc.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
