@@ -172,7 +172,7 @@ class HemiDiffConfig(PreTrainedConfig):
     coordination_grad_clip: float | None = 100.0
     # Guide only the last k (least noisy) reverse steps; None = every step (the paper). 10 of DDPM-100's steps: on
     # trained LiftTray/Handover policies every-step guidance at lambda >= 1 broke grasping (benchmarks/results/
-    # coordination.md) while the last 10 kept success and still cut the relative-pose error, at a few ms per chunk.
+    # coordination/report.md) while the last 10 kept success and still cut the relative-pose error, at a few ms per chunk.
     coordination_last_k_steps: int | None = 10
     # MJCF or URDF of the robot for forward kinematics; None = the packaged gym_bimanual ALOHA description. Its text
     # is stored in the checkpoint, so a trained policy carries its kinematics.
@@ -277,12 +277,30 @@ class HemiDiffConfig(PreTrainedConfig):
                 f"`n_action_steps` ({self.n_action_steps}) must be <= horizon - n_obs_steps + 1 "
                 f"({self.horizon - self.n_obs_steps + 1})."
             )
+        self._check_coordination_normalisation()
         factor = 2 ** (len(self.down_dims) - 1)
         if self.horizon % factor != 0:
             raise ValueError(
                 f"`horizon` ({self.horizon}) must be a multiple of the U-Net's downsampling factor {factor} "
                 f"(len(down_dims) = {len(self.down_dims)})."
             )
+
+    def _check_coordination_normalisation(self) -> None:
+        """Coordination guidance unnormalises the actions (and, in ``proprio`` mode, matches the state) as min-max
+        normalised: any other normalisation of those feature types would put the energy on wrong joint angles."""
+        if self.coordination_lambda == 0:
+            return
+        needed = ["ACTION"] + (["STATE"] if self.coordination_mode == "proprio" else [])
+        for feature_type in needed:
+            mode = self.normalization_mapping.get(feature_type)
+            if mode is None or NormalizationMode(mode) != NormalizationMode.MIN_MAX:
+                got = mode.value if isinstance(mode, NormalizationMode) else mode
+                raise ValueError(
+                    f"coordination guidance (`coordination_lambda`={self.coordination_lambda}, `coordination_mode`="
+                    f"{self.coordination_mode}) needs {feature_type} normalised MIN_MAX, but `normalization_mapping` "
+                    f"gives {got}: set --policy.normalization_mapping's {feature_type} to MIN_MAX, or "
+                    "--policy.coordination_lambda=0 to sample unguided."
+                )
 
     def _value_rules(self) -> list[tuple[str, bool, str]]:
         """(field, value is allowed, the allowed values in words) for every field with a fixed set or range."""
