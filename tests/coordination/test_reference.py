@@ -132,17 +132,26 @@ def test_bad_episodes_are_named(robot_kinematics):
 
 def test_load_episodes_reads_a_lerobot_dataset(tmp_path):
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
     rng = np.random.default_rng(0)
     written = [rng.normal(size=(length, 14)).astype(np.float32) for length in (4, 6, 5)]
     write_lerobot_dataset(tmp_path / "ds", written, [a + 1 for a in written])
-    for source in (tmp_path / "ds", LeRobotDatasetMetadata("local/coordination_test", root=tmp_path / "ds")):
+    sources = (
+        tmp_path / "ds",
+        str(tmp_path / "ds"),
+        LeRobotDatasetMetadata("local/coordination_test", root=tmp_path / "ds"),
+        LeRobotDataset("local/coordination_test", root=tmp_path / "ds"),
+    )
+    for source in sources:
         actions, states = load_episodes(source)
         assert [len(a) for a in actions] == [4, 6, 5]
         for got, want, state in zip(actions, written, states):
+            assert got.dtype == np.float32
             np.testing.assert_array_equal(got, want)
             np.testing.assert_array_equal(state, want + 1)
-    with pytest.raises(FileNotFoundError, match="no parquet data files"):
+    with pytest.raises(FileNotFoundError, match="not a LeRobot dataset root"):
         load_episodes(tmp_path)
-    with pytest.raises(KeyError, match=r"no column\(s\) \['observation.effort'\]"):
+    with pytest.raises(KeyError, match=r"no feature\(s\) \['observation.effort'\]"):
         load_episodes(tmp_path / "ds", state_key="observation.effort")
+

@@ -132,3 +132,27 @@ def test_a_bad_expert_spec_value_names_the_expert_the_field_and_the_allowed_valu
         tiny_config(experts=[ExpertSpec(name="rgb", modality="rgb", vision_backbone="resnet19")])
     with pytest.raises(ValueError, match=r"Expert 'tac': `feature_dim` must be an integer >= 1, got 0"):
         tiny_config(experts=[ExpertSpec(name="tac", modality="tactile", feature_dim=0)])
+
+
+def test_coordination_without_min_max_actions_names_the_setting_to_change(caplog):
+    import draccus
+    from lerobot.configs import NormalizationMode
+
+    from lerobot_hemidiff.configuration_hemidiff import HemiDiffConfig
+
+    def mapping(**modes):
+        base = {"VISUAL": "MEAN_STD", "STATE": "MIN_MAX", "ENV": "MIN_MAX", "ACTION": "MIN_MAX", **modes}
+        return {k: NormalizationMode(v) for k, v in base.items()}
+
+    with pytest.raises(ValueError, match=r"needs ACTION normalised MIN_MAX, .*gives MEAN_STD: set --policy.normaliz"):
+        tiny_config(normalization_mapping=mapping(ACTION="MEAN_STD"))
+    with pytest.raises(ValueError, match=r"needs STATE normalised MIN_MAX"):  # proprio mode matches the min-max state
+        tiny_config(normalization_mapping=mapping(STATE="MEAN_STD"), coordination_mode="proprio")
+    tiny_config(normalization_mapping=mapping(ACTION="MEAN_STD"), coordination_lambda=0.0)  # unguided: any
+    tiny_config(normalization_mapping=mapping(STATE="MEAN_STD"), coordination_mode="time")
+    with caplog.at_level(logging.ERROR), pytest.raises(Exception):  # through the CLI parser: logged, then draccus'
+        draccus.parse(
+            HemiDiffConfig,
+            args=['--normalization_mapping={"VISUAL": "MEAN_STD", "STATE": "MIN_MAX", "ACTION": "IDENTITY"}'],
+        )
+    assert "needs ACTION normalised MIN_MAX, but `normalization_mapping` gives IDENTITY" in caplog.text

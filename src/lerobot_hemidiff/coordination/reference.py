@@ -16,7 +16,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 import torch
 import torch.nn.functional as F
 from pytorch_kinematics.transforms import matrix_to_quaternion, quaternion_to_matrix
@@ -48,33 +47,38 @@ def _hold_to_length(episodes: Sequence[torch.Tensor], length: int) -> torch.Tens
 def load_episodes(dataset: str | Path, action_key: str = "action", state_key: str = "observation.state") -> tuple[
     list[np.ndarray], list[np.ndarray]
 ]:
-    """Per-episode ``(T_e, D)`` actions and states from a LeRobot (v3) dataset.
+    """Per-episode ``(T_e, D)`` actions and states from a LeRobot (v3) dataset, read with ``datasets`` (only the
+    two columns and the frame order; the data files are those the dataset's metadata names).
 
     Args:
-        dataset: the dataset root (a directory with ``data/**/*.parquet``), or a ``LeRobotDatasetMetadata``
-            / ``LeRobotDataset`` (its ``root`` is used).
-        action_key, state_key: the parquet columns to read.
+        dataset: the dataset root, or a ``LeRobotDatasetMetadata`` / ``LeRobotDataset`` (its ``meta``).
+        action_key, state_key: the features to read.
     Returns:
         ``(actions, states)``: lists in episode order, each episode's frames in ``frame_index`` order.
     """
-    root = Path(dataset if isinstance(dataset, (str, Path)) else dataset.root)
-    files = sorted((root / "data").glob("**/*.parquet"))
+    from datasets import Dataset
+    from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
+
+    if isinstance(dataset, (str, Path)):
+        root = Path(dataset)
+        if not (root / "meta" / "info.json").is_file():
+            raise FileNotFoundError(f"{root} is not a LeRobot dataset root (no meta/info.json)")
+        meta = LeRobotDatasetMetadata(f"local/{root.name}", root=root)
+    else:
+        meta = getattr(dataset, "meta", dataset)
+    missing = [k for k in (action_key, state_key) if k not in meta.features]
+    if missing:
+        raise KeyError(f"dataset {meta.root} has no feature(s) {missing}; it has {sorted(meta.features)}")
+    files = sorted({str(meta.root / meta.get_data_file_path(e)) for e in range(meta.total_episodes)})
     if not files:
-        raise FileNotFoundError(f"no parquet data files under {root / 'data'} (is {root} a LeRobot dataset root?)")
-    columns = [action_key, state_key, "episode_index", "frame_index"]
-    tables = []
-    for file in files:
-        names = pq.read_schema(file).names
-        missing = [c for c in columns if c not in names]
-        if missing:
-            raise KeyError(f"{file} has no column(s) {missing}; it has {names}")
-        tables.append(pq.read_table(file, columns=columns))
-    episode = np.concatenate([t["episode_index"].to_numpy() for t in tables])
-    frame = np.concatenate([t["frame_index"].to_numpy() for t in tables])
-    action = np.concatenate([np.stack(t[action_key].to_numpy(zero_copy_only=False)) for t in tables])
-    state = np.concatenate([np.stack(t[state_key].to_numpy(zero_copy_only=False)) for t in tables])
+        raise ValueError(f"dataset {meta.root} has no episodes")
+    table = Dataset.from_parquet(files, columns=[action_key, state_key, "episode_index", "frame_index"])
+    table = table.with_format("numpy")
+    episode, frame = table["episode_index"], table["frame_index"]
     order = np.lexsort((frame, episode))
-    episode, action, state = episode[order], action[order].astype(np.float32), state[order].astype(np.float32)
+    episode = episode[order]
+    action = np.asarray(table[action_key], dtype=np.float32)[order]
+    state = np.asarray(table[state_key], dtype=np.float32)[order]
     starts = np.flatnonzero(np.diff(episode, prepend=episode[0] - 1))
     return np.split(action, starts[1:]), np.split(state, starts[1:])
 
