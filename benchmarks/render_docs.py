@@ -7,6 +7,7 @@ A generated block sits between two markers; everything between them is replaced:
 
     <!-- results:latency/inference -->                           a section's table, every column
     <!-- results:latency/inference columns=variant,DDIM-10_ms --> only these columns, in this order
+    <!-- results:quickstart/runs last=3 -->                      only the last 3 rows
     <!-- results:index -->                                        benchmarks/README.md's list of suites
     <!-- /results -->
 
@@ -26,9 +27,10 @@ from benchmarks import schema
 from benchmarks.provenance import ROOT
 
 DOCUMENTS = ("README.md", "docs/*.md", "benchmarks/README.md")
-SUITES = ("scripted_success", "env_speed", "data_loading", "training_speed", "latency", "few_step_sampling",
-          "coordination", "quickstart")
-"""The suites on the shared schema (benchmarks/<suite>.py writes benchmarks/results/<suite>/), in index order."""
+SUITES = {suite: suite for suite in ("scripted_success", "env_speed", "data_loading", "training_speed", "latency",
+                                     "few_step_sampling", "coordination")} | {"quickstart": "quickstart_record"}
+"""The suites on the shared schema, in index order: results folder (benchmarks/results/<suite>/) -> the module that
+writes it (benchmarks/<module>.py)."""
 BLOCK = re.compile(r"(<!-- results:(?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- /results -->)", re.DOTALL)
 
 
@@ -39,23 +41,34 @@ def documents() -> list[Path]:
 def section_block(spec: str, results: Path) -> str:
     where, _, options = spec.partition(" ")
     suite, _, name = where.partition("/")
-    columns = None
+    columns, last = None, None
     for option in options.split():
         key, _, value = option.partition("=")
-        if key != "columns":
-            raise ValueError(f"results:{spec}: unknown option {key!r} (known: columns)")
-        columns = value.split(",")
+        if key == "columns":
+            columns = value.split(",")
+        elif key == "last":
+            last = int(value)
+        else:
+            raise ValueError(f"results:{spec}: unknown option {key!r} (known: columns, last)")
     sec = schema.get_section(schema.load(results / suite / "results.json"), name)
-    source = f"benchmarks/results/{suite}/report.md"
-    return (schema.table(sec, columns) + f"\n\nFrom [{source}]({{root}}{source}) (`{name}`; "
-            f"{schema.provenance_line(sec['provenance']).split(';')[0].removeprefix('Command: ')}).\n")
+    if last:
+        sec = {**sec, "rows": sec["rows"][-last:]}
+    source, prov = f"benchmarks/results/{suite}/report.md", sec["provenance"]
+    run = f"`{prov['command']}`" if prov.get("command") else "command not recorded"
+    if prov.get("git_commit"):
+        run += f" at commit {prov['git_commit']}"
+    return schema.table(sec, columns) + f"\n\nFrom [{source}]({{root}}{source}) (`{name}`; {run}).\n"
 
 
-def documented_command(suite: str) -> str:
-    """The first `-m benchmarks.<suite>` command of the script's docstring."""
-    doc = ast.get_docstring(ast.parse((ROOT / "benchmarks" / f"{suite}.py").read_text())) or ""
-    lines = [line.strip() for line in doc.splitlines()]
-    return next((line for line in lines if f"-m benchmarks.{suite}" in line), f"python -m benchmarks.{suite}")
+def docstring(module: str) -> str:
+    return ast.get_docstring(ast.parse((ROOT / "benchmarks" / f"{module}.py").read_text())) or ""
+
+
+def documented_command(module: str) -> str:
+    """The first `-m benchmarks.<module>` command of the module's docstring."""
+    lines = [line.strip() for line in docstring(module).splitlines()]
+    command = next((line for line in lines if f"-m benchmarks.{module}" in line), f"python -m benchmarks.{module}")
+    return command.split("  #")[0].strip()
 
 
 def cost(sec: dict) -> str:
@@ -68,11 +81,10 @@ def cost(sec: dict) -> str:
 
 def index_block(results: Path) -> str:
     lines = ["| suite | command | measures | measured cost (wall time of the committed run) |", "|---|---|---|---|"]
-    for suite in SUITES:
-        doc = ast.get_docstring(ast.parse((ROOT / "benchmarks" / f"{suite}.py").read_text())) or ""
+    for suite, module in SUITES.items():
         res = schema.load(results / suite / "results.json")
-        lines.append(f"| [{suite}]({{root}}benchmarks/results/{suite}/report.md) | `{documented_command(suite)}` | "
-                     f"{doc.splitlines()[0]} | {'; '.join(cost(s) for s in res['sections'])} |")
+        lines.append(f"| [{suite}]({{root}}benchmarks/results/{suite}/report.md) | `{documented_command(module)}` | "
+                     f"{docstring(module).splitlines()[0]} | {'; '.join(cost(s) for s in res['sections'])} |")
     return "\n".join(lines) + "\n"
 
 
