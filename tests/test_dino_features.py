@@ -237,3 +237,19 @@ def test_missing_weights_or_projection_raise_naming_the_path(weights, tmp_path):
         BimanualEnvConfig(modalities=list(MODALITIES))
     with pytest.raises(ValueError, match="'dino' and 'semantic' both produce"):
         BimanualEnvConfig(modalities=["semantic", "dino"], dino_projection=str(broken))
+
+
+def test_real_camera_lifting_backprojects_like_the_simulator_and_feeds_the_same_features(weights):
+    env = make_env()
+    obs, _ = env.reset(seed=1)
+    base = env.unwrapped
+    geometry = base.camera_geometry()
+    views = [dino.CameraView(obs["pixels"][c], obs["depth"][c], *geometry[c]) for c in base.cameras]
+    for cam, view in zip(base.cameras, views, strict=True):
+        sim = camera_points(base.model, base.data, base.sensors._rig.camera_ids[cam], view.depth)
+        np.testing.assert_allclose(dino.backproject(view), sim, atol=1e-9)
+    xyz = dino.rgbd_points(views, POINTS, base.sensors.config.workspace_box)
+    assert xyz.shape == (POINTS, 3)
+    features = dino.DinoFeatures.load(weights).point_features(xyz, views)
+    assert features.shape == (POINTS, 32) and np.abs(features).sum(axis=1).min() > 0  # every point seen
+    env.close()

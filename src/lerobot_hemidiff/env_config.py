@@ -5,7 +5,9 @@
 observation to exactly the dataset keys of ``docs/interfaces.md``: ``pixels[<cam>]`` ->
 ``observation.images.<cam>``, ``agent_pos`` -> ``observation.state``, and ``pointcloud`` / ``tactile`` /
 ``semantic`` -> ``observation.<key>`` (passed through as float tensors). ``features`` / ``features_map`` declare
-the same mapping for ``make_policy(env_cfg=...)``.
+the same mapping for ``make_policy(env_cfg=...)``. With ``dino`` in ``modalities`` each env is wrapped in
+``lerobot_hemidiff.perception.dino.DinoPointFeatures``: ``semantic`` then comes from DINOv2 features through the
+training dataset's projection (``--env.dino_projection``) instead of the simulator's segmentation.
 
 The features are the environment's: ``__post_init__`` reads the shapes from the sensor suite's observation space
 (``gym_bimanual.sensors.observation_space``, no model built) and the defaults from ``gym_bimanual.constants``. Only

@@ -364,6 +364,35 @@ def resolve_projection(path: str | Path) -> Path:
     return path
 
 
+# ------------------------------------------------------------------------------------------------- real cameras
+def backproject(view: CameraView) -> np.ndarray:
+    """World xyz (H*W, 3) of every pixel of ``view.depth`` (row-major), through its intrinsics and pose."""
+    height, width = view.depth.shape
+    k = np.asarray(view.intrinsics, dtype=np.float64)
+    v, u = np.mgrid[0:height, 0:width]
+    z = np.asarray(view.depth, dtype=np.float64)
+    local = np.stack([(u - k[0, 2]) / k[0, 0] * z, (v - k[1, 2]) / k[1, 1] * z, z], axis=-1).reshape(-1, 3)
+    pose = np.asarray(view.pose, dtype=np.float64)
+    return local @ pose[:3, :3].T + pose[:3, 3]
+
+
+def rgbd_points(views: Sequence[CameraView], num_points: int, workspace_box, max_depth: float = 2.0) -> np.ndarray:
+    """The fused (num_points, 3) float32 point cloud of RGB-D views (depth in (0, ``max_depth``) m, cropped to
+    ``workspace_box``, farthest-point sampled as gym_bimanual's); what :meth:`DinoFeatures.point_features` lifts
+    onto for real cameras."""
+    from gym_bimanual.sensors.pointcloud import farthest_point_sample, in_box
+
+    clouds = []
+    for view in views:
+        depth = np.asarray(view.depth).reshape(-1)
+        xyz = backproject(view)
+        clouds.append(xyz[(depth > 0) & (depth < max_depth) & in_box(xyz, workspace_box)])
+    xyz = np.concatenate(clouds)
+    if len(xyz) == 0:
+        raise ValueError(f"no depth pixel lies inside the workspace box {workspace_box}")
+    return xyz[farthest_point_sample(xyz, num_points)].astype(np.float32)
+
+
 # ------------------------------------------------------------------------------------------------- the env side
 DINO_NEEDS = ("rgb", "pointcloud", "depth")
 """gym_bimanual modalities the ``dino`` source reads (those not requested are dropped from the observation)."""
