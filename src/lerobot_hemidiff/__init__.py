@@ -2,11 +2,15 @@
 
 Importing this package registers with LeRobot's CLIs the policy `hemidiff`, the env `bimanual` (gym_bimanual) and
 the teleoperators `gello` / `bi_gello`, and installs the fast LeRobotDataset reader (`dataset_reader`; off with
-`HEMIDIFF_FAST_DATASET=0`).
+`HEMIDIFF_FAST_DATASET=0`), and shortens LeRobot's torchcodec-fallback warning to one line (`torchcodec_notice`).
 """
 
-from . import dataset_reader, env_config, teleop  # noqa: F401  (registrations)
-from .configuration_hemidiff import ExpertSpec, HemiDiffConfig
+from . import torchcodec_notice
+
+torchcodec_notice.install()  # before anything below builds a LeRobot dataset or config
+
+from . import dataset_reader, env_config, teleop  # noqa: E402, F401  (registrations)
+from .configuration_hemidiff import ExpertSpec, HemiDiffConfig  # noqa: E402
 
 dataset_reader.install()
 
