@@ -26,26 +26,22 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from benchmarks import provenance, rollout, runner, schema
+from benchmarks import provenance, rollout, runner, schema, synthetic_guidance
+from benchmarks.synthetic_guidance import kinematics as _kinematics
 from lerobot_hemidiff.cli import quickstart
 from lerobot_hemidiff.coordination import (
-    DEFAULT_LEFT_ARM,
-    DEFAULT_RIGHT_ARM,
-    BimanualKinematics,
-    CoordinationEnergy,
     CoordinationGuidance,
     DemonstrationReference,
     load_episodes,
-    load_robot_description,
     relative_pose_errors,
 )
+from lerobot_hemidiff.sampling import reverse_diffusion
 
 SUITE = "coordination"
 TITLE = "Coordination energy expert"
@@ -74,10 +70,6 @@ POLICY_DESCRIPTION = (
     "loop. Executed error: the mean over each episode's steps of the relative TCP pose (from `observation.state`) "
     "against the demonstrations' time-indexed reference. Each row records the command that measured it."
 )
-
-
-def _kinematics() -> BimanualKinematics:
-    return BimanualKinematics(load_robot_description(None), DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM)
 
 
 def _median_ms(fn, repeats: int) -> float:
@@ -115,10 +107,7 @@ def stage_fk(repeats: int) -> dict:
         left, right = kinematics(joints)
         torch.autograd.grad(left.sum() + right.sum(), joints)
 
-    demos = _home_demos()
-    stacked = np.concatenate(demos)
-    energy = CoordinationEnergy(kinematics, torch.from_numpy(stacked.min(0)), torch.from_numpy(stacked.max(0)))
-    guidance = CoordinationGuidance(energy, DemonstrationReference.from_episodes(kinematics, demos))
+    guidance = CoordinationGuidance(*synthetic_guidance.energy_and_reference(kinematics, _home_demos()))
     scheduler = DDPMScheduler(num_train_timesteps=100, beta_schedule="squaredcos_cap_v2")
     scheduler.set_timesteps(100)
     guide = guidance.chunk_guide(scheduler, 16, current_step=torch.zeros(64))
@@ -138,15 +127,10 @@ def stage_fk(repeats: int) -> dict:
 
 
 def _sample(scheduler, steps: int, noise: torch.Tensor, guide=None) -> torch.Tensor:
-    generator = torch.Generator().manual_seed(1)
+    """The policy's reverse loop with a zero-noise model (eps = 0 before guidance)."""
     scheduler.set_timesteps(steps)
-    x = noise
-    for t in scheduler.timesteps:
-        eps = torch.zeros_like(x)
-        if guide is not None:
-            eps = guide(x, eps, t)
-        x = scheduler.step(eps, t, x, generator=generator).prev_sample
-    return x
+    return reverse_diffusion(scheduler, lambda x, t: torch.zeros_like(x), noise,
+                             generator=torch.Generator().manual_seed(1), guide=guide)
 
 
 def stage_synthetic(lambdas: list[float], batch: int) -> list[dict]:
@@ -155,10 +139,7 @@ def stage_synthetic(lambdas: list[float], batch: int) -> list[dict]:
     from diffusers import DDIMScheduler, DDPMScheduler
 
     kinematics = _kinematics()
-    demos = _home_demos()
-    stacked = np.concatenate(demos)
-    energy = CoordinationEnergy(kinematics, torch.from_numpy(stacked.min(0)), torch.from_numpy(stacked.max(0)))
-    reference = DemonstrationReference.from_episodes(kinematics, demos)
+    energy, reference = synthetic_guidance.energy_and_reference(kinematics, _home_demos())
     start = torch.randint(0, 14, (batch,), generator=torch.Generator().manual_seed(0))
     rows = []
     for kind, steps in (("DDPM", 100), ("DDIM", 10)):
@@ -322,10 +303,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--last-k-steps", type=int, default=None, help="policy: guide only the last k reverse steps "
                         "(`coordination_last_k_steps`; default: every step)")
     parser.add_argument("--threads", type=int, default=1, help="torch threads")
-    schema.add_results_argument(parser, SUITE)
-    args = parser.parse_args(argv)
+    args, run = schema.start(parser, SUITE, argv)
     torch.set_num_threads(args.threads)
-    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
     if args.stage == "fk":
         settings = {"batch": 64, "horizon": 16, "repeats": args.repeats, "torch_threads": args.threads}
         sec = schema.section("fk", "FK cost", FK_COLUMNS, [stage_fk(args.repeats)], provenance=run.finish(),

@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import re
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -30,7 +29,7 @@ from pathlib import Path
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from benchmarks import provenance, runner, schema
+from benchmarks import runner, schema
 from lerobot_hemidiff.cli.quickstart import TABLE_FREE_BOX
 
 SUITE = "data_loading"
@@ -53,6 +52,8 @@ CONFIGS = {
     "one 96x128 camera + pointcloud 128 + tactile": (["rgb", "pointcloud", "tactile"], 128),
 }
 """Name -> (modalities, points per cloud)."""
+DESCRIPTION = ("One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default "
+               "windows); median over spread-out frames; point clouds cropped above the table top.")
 OBSERVATION_KEYS = {"pointcloud": "observation.pointcloud", "tactile": "observation.tactile",
                     "rgb": "observation.images.top"}
 
@@ -86,9 +87,7 @@ def section(rows: list[dict], prov: dict, settings: dict) -> dict:
         row["speed_up"] = row["ms_per_sample"] / row["fast_ms_per_sample"]
     return schema.section(
         "samples", "Milliseconds per training sample, LeRobot's reader vs the fast reader", COLUMNS, rows,
-        provenance=prov, settings=settings,
-        description="One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's "
-        "default windows); median over spread-out frames; point clouds cropped above the table top.")
+        provenance=prov, settings=settings, description=DESCRIPTION)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -96,9 +95,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--episodes", type=int, default=5, help="episodes recorded per configuration")
     parser.add_argument("--samples", type=int, default=60, help="samples timed per configuration (median)")
     parser.add_argument("--only", default="", help="regex: measure only the configurations whose name matches")
-    schema.add_results_argument(parser, SUITE)
-    args = parser.parse_args(argv)
-    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
+    args, run = schema.start(parser, SUITE, argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name, (modalities, points) in CONFIGS.items():

@@ -20,7 +20,6 @@ import argparse
 import json
 import os
 import re
-import sys
 import tempfile
 import time
 
@@ -32,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 from gym_bimanual.scripted import make_expert
 
-from benchmarks import provenance, schema
+from benchmarks import schema
 
 SUITE = "env_speed"
 TITLE = "gym_bimanual env speed (LiftTray-v0, 10 Hz control, 3 cameras at 96x128, 512 points)"
@@ -131,9 +130,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=40, help="timed control steps per configuration")
     parser.add_argument("--demo-episodes", type=int, default=3, help="hemidiff-demos episodes per configuration")
     parser.add_argument("--only", default="", help="regex: measure only the configurations whose name matches")
-    schema.add_results_argument(parser, SUITE)
-    args = parser.parse_args(argv)
-    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
+    args, run = schema.start(parser, SUITE, argv)
     rows = []
     for name, modalities in CONFIGS.items():
         if not re.search(args.only, name):

@@ -21,13 +21,12 @@ import argparse
 import json
 import os
 import re
-import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
-from benchmarks import provenance, runner, schema
+from benchmarks import runner, schema
 from lerobot_hemidiff.cli import quickstart
 
 SUITE = "few_step_sampling"
@@ -37,23 +36,17 @@ COLUMNS = [
     schema.column("successes", "success", "{successes}/{episodes}"),
     schema.column("differ", "diff vs DDPM-100"), schema.column("wall_s", "eval wall s"),
 ]
-ROWS = {
-    # name: (quickstart evaluation flags, extra lerobot-eval overrides)
-    "DDPM-100": (["--noise-scheduler", "DDPM", "--inference-steps", "100"], []),
-    "DDIM-10, guidance on the last 10 reverse steps (all)": (["--noise-scheduler", "DDIM", "--inference-steps", "10"],
-                                                            []),
-    "DDIM-10, guidance on the last step": (["--noise-scheduler", "DDIM", "--inference-steps", "10"],
-                                           ["--policy.coordination_last_k_steps=1"]),
-    "DDIM-10, unguided": (["--noise-scheduler", "DDIM", "--inference-steps", "10"],
-                          ["--policy.coordination_lambda=0"]),
-    "DDIM-20, guidance on the last 2 steps": (["--noise-scheduler", "DDIM", "--inference-steps", "20"],
-                                              ["--policy.coordination_last_k_steps=2"]),
-    "DPM-Solver++ 10, guidance on the last step": (["--noise-scheduler", "DPMSolver", "--inference-steps", "10"],
-                                                   ["--policy.coordination_last_k_steps=1"]),
-    "DPM-Solver++ 10, unguided": (["--noise-scheduler", "DPMSolver", "--inference-steps", "10"],
-                                  ["--policy.coordination_lambda=0"]),
-    "DPM-Solver++ 20, guidance on the last 2 steps": (["--noise-scheduler", "DPMSolver", "--inference-steps", "20"],
-                                                      ["--policy.coordination_last_k_steps=2"]),
+LAST_STEP, LAST_2, UNGUIDED = ("--policy.coordination_last_k_steps=1", "--policy.coordination_last_k_steps=2",
+                              "--policy.coordination_lambda=0")
+ROWS = {  # name: (sampler, reverse steps = network evaluations per chunk, extra lerobot-eval override)
+    "DDPM-100": ("DDPM", 100, None),
+    "DDIM-10, guidance on the last 10 reverse steps (all)": ("DDIM", 10, None),
+    "DDIM-10, guidance on the last step": ("DDIM", 10, LAST_STEP),
+    "DDIM-10, unguided": ("DDIM", 10, UNGUIDED),
+    "DDIM-20, guidance on the last 2 steps": ("DDIM", 20, LAST_2),
+    "DPM-Solver++ 10, guidance on the last step": ("DPMSolver", 10, LAST_STEP),
+    "DPM-Solver++ 10, unguided": ("DPMSolver", 10, UNGUIDED),
+    "DPM-Solver++ 20, guidance on the last 2 steps": ("DPMSolver", 20, LAST_2),
 }
 
 
@@ -96,15 +89,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--only", default="", help="regex: evaluate only the rows whose name matches")
     parser.add_argument("--evals", type=Path, default=None,
                         help="folder of the per-row lerobot-eval outputs (default: <workdir>/sampling)")
-    schema.add_results_argument(parser, SUITE)
-    args = parser.parse_args(argv)
-    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
+    args, run = schema.start(parser, SUITE, argv)
     checkpoint = args.workdir / "train" / "checkpoints" / "last" / "pretrained_model"
     prediction_type = json.loads((checkpoint / "config.json").read_text())["prediction_type"]
     rows = []
-    for name, (flags, overrides) in ROWS.items():
+    for name, (sampler, steps, override) in ROWS.items():
         if re.search(args.only, name):
-            rows.append(evaluate(name, flags, overrides, args))
+            flags = ["--noise-scheduler", sampler, "--inference-steps", str(steps)]  # hemidiff-quickstart's own flags
+            rows.append(evaluate(name, flags, [override] if override else [], args))
             print(json.dumps({k: rows[-1][k] for k in ("name", "successes", "episodes", "wall_s")}), flush=True)
     settings = {"checkpoint": str(checkpoint), "prediction_type": prediction_type, "episodes": args.episodes}
     schema.merge(args.results, SUITE, TITLE, section(rows, run.finish(), settings))

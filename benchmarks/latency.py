@@ -25,7 +25,6 @@ import argparse
 import json
 import re
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -36,7 +35,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
 from lerobot.policies.diffusion.modeling_diffusion import DiffusionPolicy
 
-from benchmarks import provenance, schema
+from benchmarks import schema
 from lerobot_hemidiff.composition import compose_noise
 from lerobot_hemidiff.configuration_hemidiff import ExpertSpec, HemiDiffConfig
 from lerobot_hemidiff.experts.ensemble import ExpertEnsemble
@@ -192,23 +191,14 @@ def guidance_factory(policy: HemiDiffPolicy) -> Callable:
     benchmark has no dataset, so the policy's own guide factory would skip guidance)."""
     from gym_bimanual.robot import HOME_QPOS
 
-    from lerobot_hemidiff.coordination import (
-        DEFAULT_LEFT_ARM,
-        DEFAULT_RIGHT_ARM,
-        BimanualKinematics,
-        CoordinationEnergy,
-        CoordinationGuidance,
-        DemonstrationReference,
-        load_robot_description,
-    )
+    from benchmarks import synthetic_guidance
+    from lerobot_hemidiff.coordination import CoordinationGuidance
 
-    kinematics = BimanualKinematics(load_robot_description(None), DEFAULT_LEFT_ARM, DEFAULT_RIGHT_ARM)
     rng = np.random.default_rng(0)
     phase = np.linspace(0, 1, 60)[:, None]
     demos = [(HOME_QPOS + 0.3 * np.sin(2 * np.pi * phase + rng.uniform(0, 6, 14))).astype(np.float32) for _ in range(4)]
-    stacked = np.concatenate(demos)
-    energy = CoordinationEnergy(kinematics, torch.from_numpy(stacked.min(0)), torch.from_numpy(stacked.max(0)))
-    guidance = CoordinationGuidance(energy, DemonstrationReference.from_episodes(kinematics, demos), 1.0)
+    energy, reference = synthetic_guidance.energy_and_reference(synthetic_guidance.kinematics(), demos)
+    guidance = CoordinationGuidance(energy, reference, 1.0)
 
     def make(pol, batch):
         return guidance.chunk_guide(
@@ -534,7 +524,6 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="add a torch.compile'd 3-expert batched variant",
     )
-    schema.add_results_argument(parser, SUITE)
     parser.add_argument(
         "--checkpoint",
         help="trained HemiDiff checkpoint: measure DDIM-k quality vs DDPM-100",
@@ -547,8 +536,7 @@ def main(argv: list[str] | None = None) -> None:
         metavar="STEPS",
         help="only print torch.profiler tables of STEPS steps",
     )
-    args = parser.parse_args(argv)
-    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
+    args, run = schema.start(parser, SUITE, argv)
     if args.quick:
         args.runs, args.warmup = 20, 2
     torch.set_num_threads(args.threads)

@@ -66,9 +66,9 @@ def cpu() -> dict:
     return {"model": model, "cores": os.cpu_count(), "arch": platform.machine()}
 
 
-def command_line(suite: str, argv: list[str]) -> str:
-    """The command that reproduces a run of `benchmarks/<suite>.py` from the repository root."""
-    return shlex.join(["python", "-m", f"benchmarks.{suite}", *argv])
+def command_line(module: str, argv: list[str]) -> str:
+    """The command that reproduces a run of `benchmarks/<module>.py` from the repository root."""
+    return shlex.join(["python", "-m", f"benchmarks.{module}", *argv])
 
 
 @dataclass
@@ -92,8 +92,9 @@ class Run:
         }
 
 
-def start(suite: str, argv: list[str]) -> Run:
-    return Run(command_line(suite, argv), _load())
+def start(suite: str, argv: list[str], module: str | None = None) -> Run:
+    """A run of `benchmarks/<module>.py` (default: named as its suite) with command-line arguments `argv`."""
+    return Run(command_line(module or suite, argv), _load())
 
 
 def _load() -> list[float]:

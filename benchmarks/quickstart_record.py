@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import sys
 from pathlib import Path
 
 from benchmarks import provenance, schema
@@ -95,9 +94,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--eval-dir", default=None, help="another lerobot-eval output of the same checkpoint")
     parser.add_argument("--eval-overrides", default="", help="what that evaluation changed, e.g. lambda 0")
     parser.add_argument("--note", default="", help="one line on the run (machine load, what was learnt)")
-    schema.add_results_argument(parser, SUITE)
-    args = parser.parse_args(argv)
-    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
+    args, run = schema.start(parser, SUITE, argv, module="quickstart_record")
     path = args.results / "results.json"
     runs = schema.get_section(schema.load(path), "runs")["rows"] if path.exists() else []
     entry = record(args)

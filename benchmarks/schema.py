@@ -23,8 +23,10 @@ from __future__ import annotations
 import argparse
 import json
 import string
+import sys
 from pathlib import Path
 
+from benchmarks import provenance
 from benchmarks.provenance import ROOT
 
 SCHEMA = "hemidiff-benchmark-result/1"
@@ -176,3 +178,12 @@ def add_results_argument(parser: argparse.ArgumentParser, suite: str) -> None:
     parser.add_argument("--results", type=Path, default=results_dir(suite),
                         help=f"folder for results.json and report.md (default: benchmarks/results/{suite}; "
                         "point test or trial runs elsewhere)")
+
+
+def start(parser: argparse.ArgumentParser, suite: str, argv: list[str] | None = None, module: str | None = None
+          ) -> tuple[argparse.Namespace, provenance.Run]:
+    """Add `--results`, parse `argv` (default: the command line) and start the run's provenance record (`module`:
+    the script's name where it differs from the suite's)."""
+    add_results_argument(parser, suite)
+    argv = sys.argv[1:] if argv is None else argv
+    return parser.parse_args(argv), provenance.start(suite, argv, module)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 
 import gym_bimanual
@@ -22,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 from gym_bimanual.scripted import make_expert, rollout
 
-from benchmarks import provenance, schema
+from benchmarks import schema
 
 SUITE = "scripted_success"
 TITLE = "Scripted expert success (gym_bimanual, state-only)"
@@ -67,9 +66,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seeds", type=int, default=50, help="episodes per task and difficulty")
     parser.add_argument("--tasks", nargs="+", default=list(gym_bimanual.TASKS), help="task names")
     parser.add_argument("--difficulties", nargs="+", default=["easy", "medium", "hard"], help="difficulty presets")
-    schema.add_results_argument(parser, SUITE)
-    args = parser.parse_args(argv)
-    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
+    args, run = schema.start(parser, SUITE, argv)
     rows = []
     for task in args.tasks:
         for difficulty in args.difficulties:

@@ -27,7 +27,6 @@ import argparse
 import json
 import os
 import re
-import sys
 import time
 from pathlib import Path
 
@@ -35,7 +34,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
 
-from benchmarks import provenance, runner, schema
+from benchmarks import runner, schema
 from lerobot_hemidiff.cli.quickstart import MAIN_JOB_DIFFICULTY, TABLE_FREE_BOX
 
 SUITE = "training_speed"
@@ -251,9 +250,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch-size", type=int, default=64)
     parser.add_argument("--repeats", type=int, default=5, help="timed update steps per in-process variant")
     parser.add_argument("--only", default="", help="regex: run only the lerobot-train runs whose name matches")
-    schema.add_results_argument(parser, SUITE)
-    args = parser.parse_args(argv)
-    run = provenance.start(SUITE, sys.argv[1:] if argv is None else argv)
+    args, run = schema.start(parser, SUITE, argv)
     work = args.workdir.resolve()
     roots = {}
     for name, flags in DATASETS.items():
