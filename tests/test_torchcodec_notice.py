@@ -64,9 +64,9 @@ def test_the_filter_rewrites_only_the_torchcodec_warning_and_only_once():
 
 
 def test_importing_the_plugin_installs_the_filter_once():
-    result = run_python(
-        "import logging, lerobot_policy_hemidiff, lerobot_hemidiff.torchcodec_notice as n\n"
-        "n.install()\n"
-        f"print(sum(isinstance(f, n.TorchcodecFallbackFilter) for f in logging.getLogger('{LOGGER}').filters))\n"
-    )
-    assert result.stdout.strip() == "1"
+    import lerobot_policy_hemidiff  # noqa: F401
+    from lerobot_hemidiff import torchcodec_notice
+
+    torchcodec_notice.install()
+    filters = logging.getLogger(LOGGER).filters
+    assert sum(isinstance(f, TorchcodecFallbackFilter) for f in filters) == 1

@@ -9,8 +9,8 @@ from . import torchcodec_notice
 
 torchcodec_notice.install()  # before anything below builds a LeRobot dataset or config
 
-from . import dataset_reader, env_config, teleop  # noqa: E402, F401  (registrations)
-from .configuration_hemidiff import ExpertSpec, HemiDiffConfig  # noqa: E402
+from . import dataset_reader, env_config, teleop  # noqa: F401  (registrations)
+from .configuration_hemidiff import ExpertSpec, HemiDiffConfig
 
 dataset_reader.install()
 
