@@ -222,6 +222,16 @@ def test_other_weights_than_the_projections_raise(weights, tmp_path):
         dino.wrap(make_env(image_size=(64, 64)), MODALITIES, weights, root)
 
 
+def test_a_dataset_never_mixes_dino_and_segmentation_features(weights, tmp_path):
+    root = tmp_path / "ds"
+    assert record(root, weights, 1) == 0
+    with pytest.raises(ValueError, match="holds observation.semantic from DINO features"):
+        demos(["--task", "LiftTray-v0", "--episodes", "2", "--root", str(root), "--modalities", "semantic"])
+    (root / dino.PROJECTION_FILE).unlink()  # as a dataset recorded with the segmentation stand-in
+    with pytest.raises(ValueError, match="holds observation.semantic from the simulator's segmentation"):
+        record(root, weights, 2)
+
+
 def test_missing_weights_or_projection_raise_naming_the_path(weights, tmp_path):
     with pytest.raises(FileNotFoundError, match="no config.json"):
         dino.load_model(str(tmp_path))

@@ -112,6 +112,7 @@ def make_env(args: argparse.Namespace):
         raise SystemExit(f"hemidiff-demos: unknown task {args.task!r}; known tasks: {known}")
     from lerobot_hemidiff.perception import dino
 
+    dino.check_dataset_source(args.root, args.modalities or ())
     difficulty = json.loads(args.difficulty) if args.difficulty.lstrip().startswith("{") else args.difficulty
     env = gym.make(
         env_id,

@@ -330,6 +330,7 @@ def record(cfg: RecordConfig, controls: Controls | None = None) -> int:
     from lerobot_hemidiff.perception import dino
 
     modalities = cfg.modalities or ()
+    dino.check_dataset_source(cfg.root, modalities)
     env = gym.make(
         cfg.env_id,
         **({"modalities": dino.env_modalities(cfg.modalities)} if cfg.modalities is not None else {}),

@@ -471,6 +471,26 @@ class DinoPointFeatures(gym.ObservationWrapper):
         )
 
 
+def check_dataset_source(root: str | Path, modalities: Sequence[str]) -> None:
+    """Raise ``ValueError`` if the dataset at ``root`` holds ``observation.semantic`` from the other source than
+    ``modalities`` asks for (both are (N, 6), so appending would mix them silently)."""
+    root = Path(root)
+    info = root / "meta" / "info.json"
+    if not info.is_file() or "observation.semantic" not in json.loads(info.read_text())["features"]:
+        return
+    has_projection = (root / PROJECTION_FILE).is_file()
+    if "dino" in modalities and not has_projection:
+        raise ValueError(
+            f"{root} holds observation.semantic from the simulator's segmentation (no {PROJECTION_FILE}): record the "
+            "dino features into another --root"
+        )
+    if "semantic" in modalities and has_projection:
+        raise ValueError(
+            f"{root} holds observation.semantic from DINO features ({PROJECTION_FILE}): record with --modalities "
+            "... dino, or the segmentation stand-in into another --root"
+        )
+
+
 def wrap(
     env: gym.Env,
     modalities: Sequence[str],
