@@ -3,8 +3,8 @@
 Assets come from the ``robosuite-models`` wheel: ``robots/vx300s/robot.xml`` (one 6-joint arm, torque motors,
 no gripper) and ``grippers/aloha_gripper.xml`` (the ALOHA 2 parallel gripper with two slide fingers). The arm is
 loaded twice, its names are prefixed ``left/`` and ``right/``, the gripper is attached to each arm's ``hand``
-body, and the torque motors are replaced by joint-position actuators. The arms are stiffened as measured in
-``shared/notes/sim-mujoco.md`` (gravity compensation, joint friction ~0.5, damping ~2, position gain >= 400).
+body, and the torque motors are replaced by joint-position actuators. The arms are stiffened so they track joint
+targets closely (:class:`ArmStiffness`: gravity compensation, joint friction, damping, position gains >= 400).
 
 Layout (world frame, metres): table top at z = 0 centred on the origin, the left arm's base at x = -0.469
 facing +x, the right arm's base at x = +0.469 facing -x, a floor plane at ``FLOOR_Z``. Cameras ``top``,
@@ -48,7 +48,6 @@ FINGER_JOINTS = {arm: (f"{arm}/left_finger", f"{arm}/right_finger") for arm in A
 BASE_BODIES = {arm: f"{arm}/arm_mount" for arm in ARMS}
 GRIPPER_LINKS = {arm: f"{arm}/gripper_link" for arm in ARMS}
 TCP_SITES = {"left": "left/tcp", "right": "right/tcp"}
-LEFT_TCP_SITE, RIGHT_TCP_SITE = TCP_SITES["left"], TCP_SITES["right"]
 TCP_OFFSET = 0.135
 """Distance (m) of the TCP site ahead of ``gripper_link`` along its x axis (between the fingertips)."""
 
@@ -66,9 +65,6 @@ FINGER_COLLISION_GEOMS = (
     "right/right_finger_collision",
 )
 """The fingers' mesh collision geoms, in tactile pad order (the tactile pads are attached to these)."""
-
-CAMERAS = ("top", "left_wrist", "right_wrist", "front")
-"""Cameras present in every scene."""
 
 ARM_BASE_POS = {"left": (-0.469, 0.0, 0.0), "right": (0.469, 0.0, 0.0)}
 ARM_BASE_YAW = {"left": 0.0, "right": np.pi}

@@ -170,9 +170,8 @@ class HemiDiffConfig(PreTrainedConfig):
     coordination_mode: str = "time"
     # Clip on the norm of each chunk's energy gradient; None = no clipping.
     coordination_grad_clip: float | None = 100.0
-    # Guide only the last k (least noisy) reverse steps; None = every step (the paper). 10 of DDPM-100's steps: on
-    # trained LiftTray/Handover policies every-step guidance at lambda >= 1 broke grasping (benchmarks/results/
-    # coordination/report.md) while the last 10 kept success and still cut the relative-pose error, at a few ms per chunk.
+    # Guide only the last k (least noisy) reverse steps; None = every step (the paper). The energy is defined on
+    # clean actions: at the noisy early steps its gradient pushes the whole chunk by the energy of noise.
     coordination_last_k_steps: int | None = 10
     # MJCF or URDF of the robot for forward kinematics; None = the packaged gym_bimanual ALOHA description. Its text
     # is stored in the checkpoint, so a trained policy carries its kinematics.

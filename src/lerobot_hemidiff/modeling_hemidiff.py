@@ -51,8 +51,8 @@ class HemiDiffModel(nn.Module):
         self.register_buffer("arm_masks", arm_masks(config.left_arm_dims, config.right_arm_dims, config.action_dim))
         # Batched evaluation of all U-Nets (a plain attribute: no parameters of its own, not in the state dict).
         self.ensemble = ExpertEnsemble(self.experts)
-        # expert_noise through the batched ensemble instead of the loop (same values, differentiable); off: in
-        # training it measured no faster (docs/performance.md); benchmarks switch it on to time both.
+        # expert_noise through the batched ensemble instead of the loop (same values, differentiable); off by
+        # default: training runs the experts one after another (docs/performance.md compares the two).
         self.batch_experts = False
 
     def encode(self, batch: dict[str, Tensor]) -> tuple[list[Tensor], Tensor]:
@@ -65,8 +65,8 @@ class HemiDiffModel(nn.Module):
         return conds, available
 
     def expert_noise(self, noisy: Tensor, timesteps: Tensor, conds: list[Tensor]) -> Tensor:
-        """Every expert's noise prediction, stacked (N, B, T, A): one expert after another (the training path:
-        batching measured no faster there, see docs/performance.md), or batched when `batch_experts` is set."""
+        """Every expert's noise prediction, stacked (N, B, T, A): one expert after another, or batched when
+        `batch_experts` is set (same values)."""
         if self.batch_experts:
             return self.ensemble.noise(noisy, timesteps, conds)
         return self.ensemble.loop(noisy, timesteps, conds)

@@ -4,7 +4,7 @@ import pytest
 import torch
 from torch import nn
 
-from lerobot_hemidiff.encoders import StateEncoder, TactileEncoder
+from lerobot_hemidiff.encoders import TactileEncoder
 
 
 def test_tactile_output_shape_group_norm_and_parameter_count():
@@ -49,31 +49,3 @@ def test_tactile_rejects_channels_first():
     message = "TactileEncoder expects (B, 16, 16, 4) tactile pads, got (2, 4, 16, 16)"
     with pytest.raises(ValueError, match=re.escape(message)):
         encoder(torch.rand(2, 4, 16, 16))
-
-
-def test_state_identity_passes_values_through():
-    encoder = StateEncoder(state_dim=14)
-    state = torch.randn(6, 14)
-    assert encoder.output_dim == 14
-    assert torch.equal(encoder(state), state)
-    assert sum(p.numel() for p in encoder.parameters()) == 0
-
-
-def test_state_mlp_shape_and_gradient():
-    encoder = StateEncoder(state_dim=14, feature_dim=32)
-    assert encoder.output_dim == 32
-    state = torch.randn(6, 14, requires_grad=True)
-    out = encoder(state)
-    assert out.shape == (6, 32)
-    out.sum().backward()
-    assert state.grad.abs().sum() > 0
-
-
-def test_state_shape_and_dtype_errors():
-    encoder = StateEncoder(state_dim=14)
-    with pytest.raises(ValueError, match=re.escape("StateEncoder expects (B, 14) state, got (6, 7)")):
-        encoder(torch.randn(6, 7))
-    with pytest.raises(TypeError, match="expects a torch.Tensor of state, got ndarray"):
-        encoder(torch.randn(6, 14).numpy())
-    with pytest.raises(ValueError, match="state_dim >= 1"):
-        StateEncoder(state_dim=0)

@@ -1,6 +1,6 @@
 """Offscreen camera rendering: one shared ``mujoco.Renderer`` for every camera.
 
-Speed on a CPU (measured in ``shared/notes/sim-mujoco.md``) comes from two settings: no multisampling
+Speed on a CPU comes from two settings: no multisampling
 (``model.vis.quality.offsamples = 0`` before the renderer exists) and no shadows (``mjRND_SHADOW`` cleared after
 every ``update_scene``), and drawing collision geometry only: the ViperX/ALOHA visual meshes duplicate the
 collision meshes (330k triangles, ~10x the cost of everything else), so by default only geom groups 0 and 2

@@ -2,7 +2,6 @@
 
 from lerobot_hemidiff.encoders.pointcloud import PointCloudEncoder
 from lerobot_hemidiff.encoders.rgb import RgbEncoder
-from lerobot_hemidiff.encoders.state import StateEncoder
 from lerobot_hemidiff.encoders.tactile import TactileEncoder
 
-__all__ = ["PointCloudEncoder", "RgbEncoder", "StateEncoder", "TactileEncoder"]
+__all__ = ["PointCloudEncoder", "RgbEncoder", "TactileEncoder"]

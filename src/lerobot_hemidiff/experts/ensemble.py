@@ -6,9 +6,8 @@ one expert into one matrix and zero-pads their global-conditioning input columns
 padded columns multiply zeros), so the FiLM terms of all experts and blocks are two batched matmuls.
 `prepare_chunk` computes them for every timestep of a schedule once per chunk (global_cond is constant over a chunk);
 each denoising step then runs only the convolutions. The convolutions of all experts run as batched matmuls over an
-expert dimension, channels last, walking lerobot's modules with their own weights (`torch.func.vmap` over
-`functional_call` measured slower on CPU: its convolution rule becomes a grouped convolution; see
-docs/performance.md). Stacked weights are cached, keyed on the parameters' identity, storage and in-place version
+expert dimension, channels last, walking lerobot's modules with their own weights (not `torch.func.vmap` over
+`functional_call`, whose convolution rule becomes a grouped convolution, slow on CPU; docs/performance.md). Stacked weights are cached, keyed on the parameters' identity, storage and in-place version
 counters, so optimiser and EMA updates (in place) and `load_state_dict` refresh them; while gradients are needed
 they are stacked afresh (differentiable) at every call.
 """
