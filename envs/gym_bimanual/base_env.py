@@ -3,7 +3,7 @@
 A task subclasses :class:`BimanualEnv` and implements four hooks: ``_add_objects(spec)`` (edit the scene
 before compilation), ``_reset_objects(rng)`` (randomise object poses in ``self.data``), ``_evaluate()`` (a
 :class:`TaskStatus`) and ``privileged_state()`` (object poses for scripted experts). The pieces the tasks share
-are helpers here: free bodies (``add_free_body``, ``_sample_planar_pose``, ``_place_free_body``), the target disc
+are helpers here: free bodies (``add_free_body``, ``add_object_box``, ``_sample_planar_pose``, ``_place_free_body``), the target disc
 (``add_target_disc``, ``_place_target``, ``target_pos``), the stage ladder (``stage_ladder``), reach shaping
 (``_reach_progress``) and the fall check (``_fell``).
 
@@ -259,6 +259,21 @@ class BimanualEnv(gym.Env):
         body = spec.worldbody.add_body(name=name)
         body.add_freejoint(name=f"{name}/free")
         return body
+
+    @staticmethod
+    def add_object_box(body: mujoco.MjsBody, part: str, half_size, mass: float, rgba, pos=(0.0, 0.0, 0.0)) -> None:
+        """A graspable box geom ``<body>/<part>`` (half sizes and position in the body frame, m; a 4-D friction cone
+        with ``OBJECT_FRICTION``)."""
+        body.add_geom(
+            name=f"{body.name}/{part}",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            size=half_size,
+            pos=pos,
+            mass=mass,
+            rgba=rgba,
+            condim=4,
+            friction=OBJECT_FRICTION,
+        )
 
     @staticmethod
     def add_target_disc(spec: mujoco.MjSpec, radius: float = TARGET_RADIUS) -> None:

@@ -109,32 +109,30 @@ def _rename(spec: mujoco.MjSpec, old: str, new: str) -> None:
                 element.name = element.name.replace(old, new)
 
 
+def _delete_all(spec: mujoco.MjSpec, *kinds: str) -> None:
+    """Delete every element of each kind (``spec.<kind>``: ``cameras``, ``actuators``, ...), in that order."""
+    for kind in kinds:
+        for element in list(getattr(spec, kind)):
+            spec.delete(element)
+
+
 def _arm_spec() -> mujoco.MjSpec:
     """One vx300s arm with the ALOHA gripper on its hand, names without the arm prefix."""
     arm = mujoco.MjSpec.from_file(ARM_XML)
     _absolute_mesh_paths(arm, ARM_XML)
-    for cam in list(arm.cameras):
-        arm.delete(cam)
-    for act in list(arm.actuators):
-        arm.delete(act)
+    _delete_all(arm, "cameras", "actuators")
     _rename(arm, "right_arm_mount", "arm_mount")
     _rename(arm, "right_hand", "hand")
     _rename(arm, "right_center", "center")
     _rename(arm, "right/", "")
     gripper = mujoco.MjSpec.from_file(GRIPPER_XML)
     _absolute_mesh_paths(gripper, GRIPPER_XML)
-    for cam in list(gripper.cameras):
-        gripper.delete(cam)
-    for sensor in list(gripper.sensors):
-        gripper.delete(sensor)
-    for act in list(gripper.actuators):
-        gripper.delete(act)
+    _delete_all(gripper, "cameras", "sensors", "actuators")
     for side in ("left", "right"):
         gripper.geom(f"{side}_finger_g1").name = f"{side}_finger_collision"
         gripper.geom(f"{side}_finger_g0").name = f"{side}_finger_visual"
     for spec in (arm, gripper):  # drop the assets' marker sites (some are 10 m long visual cylinders)
-        for site in list(spec.sites):
-            spec.delete(site)
+        _delete_all(spec, "sites")
     mount = arm.body("hand").add_frame()
     mount.attach_body(gripper.body("gripper_base"), "gripper/", "")
     _rename(arm, "gripper/", "")
@@ -236,18 +234,7 @@ def robot_mjcf() -> str:
     add_arms(spec)
     for arm in ARMS:
         spec.delete(spec.body(f"{arm}/gripper_base"))
-    for geom in list(spec.geoms):
-        spec.delete(geom)
-    for mesh in list(spec.meshes):
-        spec.delete(mesh)
-    for material in list(spec.materials):
-        spec.delete(material)
-    for act in list(spec.actuators):
-        spec.delete(act)
-    for cam in list(spec.cameras):
-        spec.delete(cam)
-    for exclude in list(spec.excludes):
-        spec.delete(exclude)
+    _delete_all(spec, "geoms", "meshes", "materials", "actuators", "cameras", "excludes")
     spec.compile()
     return spec.to_xml()
 

@@ -100,3 +100,18 @@ def test_reach_progress_is_exp_of_the_mean_tcp_distance(env):
     assert env._reach_progress(("left", point)) == pytest.approx(np.exp(-0.5))
     far = env.tcp_pose("right")[:3, 3] + [0.0, 0.3, 0.0]
     assert env._reach_progress(("left", point), ("right", far)) == pytest.approx(np.exp(-5.0 * 0.2))
+
+
+@pytest.mark.parametrize("task", list(gym_bimanual.TASKS))
+def test_graspable_boxes_share_the_object_friction_and_are_named_after_their_body(task):
+    from gym_bimanual.base_env import OBJECT_FRICTION
+
+    env = gym.make(f"gym_bimanual/{task}-v0", modalities=())
+    model = env.unwrapped.model
+    body = model.body(env.unwrapped.main_body)
+    geoms = [model.geom(g) for g in range(model.ngeom) if model.geom_bodyid[g] == body.id]
+    assert geoms and all(g.name.startswith(f"{body.name}/") for g in geoms)
+    boxes = [g for g in geoms if g.condim[0] == 4]
+    assert boxes and all(np.allclose(g.friction, OBJECT_FRICTION) for g in boxes)
+    assert all(g.type[0] == mujoco.mjtGeom.mjGEOM_BOX for g in boxes)
+    env.close()

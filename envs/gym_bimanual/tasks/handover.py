@@ -28,7 +28,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import LIFTED, OBJECT_FRICTION, BimanualEnv, TaskStatus
+from gym_bimanual.base_env import LIFTED, BimanualEnv, TaskStatus
 from gym_bimanual.geometry import tilt_deg
 
 BAR_BODY = "bar"
@@ -77,15 +77,7 @@ class HandoverEnv(BimanualEnv):
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
         bar = self.add_free_body(spec, BAR_BODY)
-        bar.add_geom(
-            name="bar/geom",
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=BAR_HALF,
-            mass=0.15,
-            rgba=[0.85, 0.2, 0.2, 1],
-            condim=4,
-            friction=OBJECT_FRICTION,
-        )
+        self.add_object_box(bar, "geom", BAR_HALF, mass=0.15, rgba=[0.85, 0.2, 0.2, 1])
         self.add_target_disc(spec)
 
     def _reset_objects(self, rng: np.random.Generator) -> None:

@@ -27,7 +27,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import OBJECT_FRICTION, BimanualEnv, TaskStatus
+from gym_bimanual.base_env import BimanualEnv, TaskStatus
 from gym_bimanual.geometry import tilt_deg
 
 TRAY_BODY = "tray"
@@ -74,16 +74,8 @@ class LiftTrayEnv(BimanualEnv):
             name="tray/plate", type=mujoco.mjtGeom.mjGEOM_BOX, size=PLATE_HALF, mass=0.25, rgba=[0.2, 0.5, 0.8, 1]
         )
         for arm, sign in (("left", -1.0), ("right", 1.0)):
-            tray.add_geom(
-                name=POST_GEOMS[arm],
-                type=mujoco.mjtGeom.mjGEOM_BOX,
-                size=POST_HALF,
-                pos=[sign * POST_X, 0.0, POST_HALF[2] - PLATE_HALF[2]],
-                mass=0.05,
-                rgba=[0.9, 0.6, 0.1, 1],
-                condim=4,
-                friction=OBJECT_FRICTION,
-            )
+            pos = [sign * POST_X, 0.0, POST_HALF[2] - PLATE_HALF[2]]
+            self.add_object_box(tray, f"{arm}_post", POST_HALF, mass=0.05, rgba=[0.9, 0.6, 0.1, 1], pos=pos)
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty

@@ -33,7 +33,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import LIFTED, OBJECT_FRICTION, BimanualEnv, TaskStatus
+from gym_bimanual.base_env import LIFTED, BimanualEnv, TaskStatus
 from gym_bimanual.geometry import quat_from_yaw, quat_to_mat
 
 CUBE_BODY, OCCLUDER_BODY = "cube", "occluder"
@@ -89,17 +89,8 @@ class OccludedRetrieveEnv(BimanualEnv):
         return 4 if self.difficulty.place_on_target else 3
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
-        box = mujoco.mjtGeom.mjGEOM_BOX
         cube = self.add_free_body(spec, CUBE_BODY)
-        cube.add_geom(
-            name="cube/geom",
-            type=box,
-            size=[CUBE_HALF] * 3,
-            mass=0.05,
-            rgba=[0.9, 0.1, 0.6, 1],
-            condim=4,
-            friction=OBJECT_FRICTION,
-        )
+        self.add_object_box(cube, "geom", [CUBE_HALF] * 3, mass=0.05, rgba=[0.9, 0.1, 0.6, 1])
         hood = self.add_free_body(spec, OCCLUDER_BODY)
         hx, hy, hz, w = *HOOD_HALF, HOOD_WALL
         parts = (
@@ -110,16 +101,8 @@ class OccludedRetrieveEnv(BimanualEnv):
             ("handle", HANDLE_HALF, (0, 0, hz + HANDLE_HALF[2])),
         )
         for name, size, pos in parts:
-            hood.add_geom(
-                name=f"occluder/{name}",
-                type=box,
-                size=size,
-                pos=pos,
-                mass=0.04,
-                rgba=[0.45, 0.45, 0.5, 1] if name != "handle" else [0.9, 0.6, 0.1, 1],
-                condim=4,
-                friction=OBJECT_FRICTION,
-            )
+            rgba = [0.45, 0.45, 0.5, 1] if name != "handle" else [0.9, 0.6, 0.1, 1]
+            self.add_object_box(hood, name, size, mass=0.04, rgba=rgba, pos=pos)
         self.add_target_disc(spec)
 
     def _reset_objects(self, rng: np.random.Generator) -> None:

@@ -30,7 +30,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import LIFTED, OBJECT_FRICTION, BimanualEnv, TaskStatus
+from gym_bimanual.base_env import LIFTED, BimanualEnv, TaskStatus
 
 PEG_BODY, SOCKET_BODY = "peg", "socket"
 PEG_HALF = (0.07, 0.011, 0.011)
@@ -77,12 +77,8 @@ class PegInHoleEnv(BimanualEnv):
         return PEG_HALF[1] + self.difficulty.clearance
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
-        box = mujoco.mjtGeom.mjGEOM_BOX
-        friction = OBJECT_FRICTION
         peg = self.add_free_body(spec, PEG_BODY)
-        peg.add_geom(
-            name="peg/geom", type=box, size=PEG_HALF, mass=0.08, rgba=[0.9, 0.8, 0.1, 1], condim=4, friction=friction
-        )
+        self.add_object_box(peg, "geom", PEG_HALF, mass=0.08, rgba=[0.9, 0.8, 0.1, 1])
         socket = self.add_free_body(spec, SOCKET_BODY)
         h, L = self.hole_half, SOCKET_HALF_LENGTH
         for name, size, pos in (
@@ -91,16 +87,7 @@ class PegInHoleEnv(BimanualEnv):
             ("side_pos", (L, WALL / 2, h), (0, h + WALL / 2, 0)),
             ("side_neg", (L, WALL / 2, h), (0, -h - WALL / 2, 0)),
         ):
-            socket.add_geom(
-                name=f"socket/{name}",
-                type=box,
-                size=size,
-                pos=pos,
-                mass=0.04,
-                rgba=[0.3, 0.3, 0.9, 1],
-                condim=4,
-                friction=friction,
-            )
+            self.add_object_box(socket, name, size, mass=0.04, rgba=[0.3, 0.3, 0.9, 1], pos=pos)
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
