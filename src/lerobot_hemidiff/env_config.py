@@ -19,12 +19,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from lerobot.configs import FeatureType, PolicyFeature
-from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_IMAGES, OBS_STATE, OBS_STR
-
 from gym_bimanual import constants
 from gym_bimanual.constants import ACTION_DIM
+from lerobot.configs import FeatureType, PolicyFeature
+from lerobot.envs.configs import EnvConfig
+from lerobot.utils.constants import (
+    ACTION,
+    OBS_ENV_STATE,
+    OBS_IMAGES,
+    OBS_STATE,
+    OBS_STR,
+)
 
 
 def _all_modalities() -> list[str]:
@@ -40,7 +45,7 @@ class BimanualEnvConfig(EnvConfig):
 
     task: str | None = "LiftTray-v0"
     """Task id: ``LiftTray-v0``, ``Handover-v0``, ``PegInHole-v0`` or ``OccludedRetrieve-v0``."""
-    fps: int = 10
+    fps: int = round(constants.CONTROL_HZ)
     """Control rate (Hz); also the environment's ``control_hz``."""
     episode_length: int | None = None
     """Step limit per episode; ``None``: the task's registered ``max_episode_steps``."""

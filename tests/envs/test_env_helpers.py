@@ -8,7 +8,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import subprocess
 import sys
 
-import gym_bimanual  # noqa: F401  (registers the tasks)
+import gym_bimanual
 import gymnasium as gym
 import mujoco
 import numpy as np
