@@ -475,8 +475,8 @@ def inference_section(result: dict, prov: dict, settings: dict) -> dict:
         row[f"{schedule}_ms"], row[f"{schedule}_ratio"] = 1e3 * cell["median"], cell["ratio_to_dp"]
     columns = [schema.column("variant")] + [
         schema.column(f"{s}_ms", s, "{" + s + "_ms:.0f} ({" + s + "_ratio:.2f}x DP)") for s in settings["schedules"]]
-    notes = ["DDPM-100 / DDIM-k per chunk: " + ", ".join(f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items()),
-             "Checks: " + json.dumps(result["meta"])]
+    ratios = ", ".join(f"{n} {v:.1f}x" for n, v in result["ddpm_over_ddim"].items())
+    notes = [f"DDPM-100 / DDIM-k per chunk: {ratios}"] * bool(ratios) + ["Checks: " + json.dumps(result["meta"])]
     return schema.section("inference", "Inference, ms per action chunk (batch 1)", columns, list(rows.values()),
                           provenance=prov, settings=settings, notes=notes,
                           extra={"ddpm_over_ddim": result["ddpm_over_ddim"], "checks": result["meta"]})
