@@ -274,7 +274,8 @@ def stage_policy(args, run: provenance.Run) -> None:
             rows[key] = {**_evaluate(task, checkpoint, data, lam, args, job), "command": run.command}
             print(key, json.dumps(rows[key]), flush=True)
             # resumable: every finished (task, lambda, guided steps) is kept
-            sec = policy_section(list(rows.values()), run.finish(), settings, previous["notes"] if previous else [])
+            prov = run.finish(**({"earlier_rows": previous["provenance"]} if previous else {}))  # keep the history
+            sec = policy_section(list(rows.values()), prov, settings, previous["notes"] if previous else [])
             schema.merge(args.results, SUITE, TITLE, sec)
 
 
