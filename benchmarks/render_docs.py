@@ -28,7 +28,8 @@ from benchmarks.provenance import ROOT
 
 DOCUMENTS = ("README.md", "docs/*.md", "benchmarks/README.md")
 SUITES = {suite: suite for suite in ("scripted_success", "env_speed", "data_loading", "training_speed", "latency",
-                                     "few_step_sampling", "coordination")} | {"quickstart": "quickstart_record"}
+                                     "few_step_sampling", "coordination", "dino_features")} | {
+    "quickstart": "quickstart_record"}
 """The suites on the shared schema, in index order: results folder (benchmarks/results/<suite>/) -> the module that
 writes it (benchmarks/<module>.py)."""
 BLOCK = re.compile(r"(<!-- results:(?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- /results -->)", re.DOTALL)
