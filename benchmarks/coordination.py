@@ -172,7 +172,7 @@ def _run(cmd: list, log: Path) -> None:
     runner.run(cmd, log=log, echo=True)
 
 
-def _main_job_args(task: str, args, workdir: Path) -> argparse.Namespace:
+def _main_job_args(task: str, args, workdir: Path) -> quickstart.MainJob:
     """The main job's settings (`hemidiff-quickstart`'s defaults) for one task, with this run's overrides."""
     argv = ["--task", f"{task}-v0", "--workdir", str(workdir / task), "--seed", str(args.seed)]
     for flag in ("episodes", "steps"):
@@ -180,18 +180,17 @@ def _main_job_args(task: str, args, workdir: Path) -> argparse.Namespace:
             argv += [f"--{flag}", str(getattr(args, flag))]
     if args.modalities:
         argv += ["--modalities", *args.modalities]
-    return quickstart.parse_args(argv)
+    return quickstart.MainJob(quickstart.parse_args(argv))
 
 
 def _train(task: str, args, workdir: Path) -> tuple[Path, Path, object]:
     """Demos and one HemiDiff for ``task`` exactly as the main job makes them (stages 1-2 of the quickstart)."""
     job = _main_job_args(task, args, workdir)
     data, train_dir = job.workdir / "data", job.workdir / "train"
-    modalities = quickstart.sensor_modalities(job)
-    _run(quickstart.demo_command(job, data, modalities), job.workdir / "demos.log")
+    _run(quickstart.demo_command(job, data), job.workdir / "demos.log")
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     if not (checkpoint / "model.safetensors").exists():
-        _run(quickstart.train_command(job, data, train_dir, modalities), job.workdir / "train.log")
+        _run(quickstart.train_command(job, data, train_dir), job.workdir / "train.log")
     return data, checkpoint, job
 
 
@@ -199,11 +198,10 @@ def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) ->
     """Success, executed relative-pose error vs the demonstrations and chunk time for one lambda."""
     from lerobot_hemidiff.env_config import BimanualEnvConfig
 
-    box = job.workspace_box
     difficulty = json.loads(job.difficulty) if job.difficulty.startswith("{") else job.difficulty
     env_cfg = BimanualEnvConfig(
-        task=f"{task}-v0", difficulty=difficulty, modalities=quickstart.sensor_modalities(job),
-        num_points=job.num_points, workspace_box=[list(box[:3]), list(box[3:])],
+        task=f"{task}-v0", difficulty=difficulty, modalities=job.modalities,
+        num_points=job.num_points, workspace_box=job.workspace_box,
     )
     setup = rollout.load(env_cfg, checkpoint, coordination_lambda=lam, coordination_last_k_steps=args.last_k_steps)
     kinematics = _kinematics()

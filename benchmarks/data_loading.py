@@ -30,8 +30,10 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 from benchmarks import runner, schema
-from lerobot_hemidiff.cli.quickstart import TABLE_FREE_BOX
+from lerobot_hemidiff.cli import quickstart
 
+MAIN_JOB = quickstart.MainJob(quickstart.parse_args([]))
+"""The main job's settings (configs/main_job): its difficulty and point-cloud crop."""
 SUITE = "data_loading"
 TITLE = "LeRobotDataset sample cost per recorded modality set"
 COLUMNS = [
@@ -60,7 +62,8 @@ OBSERVATION_KEYS = {"pointcloud": "observation.pointcloud", "tactile": "observat
 
 def record(root: Path, modalities: list[str], points: int, episodes: int) -> None:
     runner.run([runner.BIN / "hemidiff-demos", "--task", "LiftTray-v0", "--episodes", episodes, "--root", root,
-                "--num-points", points, "--workspace-box", *TABLE_FREE_BOX, "--cameras", "top",
+                "--num-points", points, "--workspace-box", *MAIN_JOB.workspace_box[0], *MAIN_JOB.workspace_box[1],
+                "--cameras", "top",
                 "--modalities", *modalities])
 
 

@@ -52,12 +52,12 @@ ROWS = {  # name: (sampler, reverse steps = network evaluations per chunk, extra
 
 def evaluate(name: str, flags: list[str], overrides: list[str], args) -> dict:
     """One row: the quickstart's evaluation command with the row's flags; cached in the row's folder."""
-    qs = quickstart.parse_args(["--workdir", str(args.workdir), "--eval-episodes", str(args.episodes), *flags])
+    qs = quickstart.MainJob(quickstart.parse_args(["--workdir", str(args.workdir), "--eval-episodes", str(args.episodes), *flags]))
     checkpoint = args.workdir.resolve() / "train" / "checkpoints" / "last" / "pretrained_model"
     out = (args.evals or args.workdir / "sampling").resolve() / "".join(c if c.isalnum() else "_" for c in name.lower())
     info_file, seconds_file = out / "eval_info.json", out / "wall_seconds.txt"
     if not info_file.exists():
-        cmd = quickstart.eval_command(qs, checkpoint, out, quickstart.sensor_modalities(qs))
+        cmd = quickstart.eval_command(qs, checkpoint, out)
         done = runner.run([*cmd, *overrides], log=out.parent / f"{out.name}.log")
         seconds_file.write_text(f"{done.seconds:.1f}\n")
     metrics = json.loads(info_file.read_text())["per_task"][0]["metrics"]

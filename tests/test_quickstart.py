@@ -7,15 +7,19 @@ from lerobot_hemidiff.cli import quickstart
 
 
 def commands(tmp_path, *argv):
-    args = quickstart.parse_args(["--workdir", str(tmp_path), *argv])
-    modalities = quickstart.sensor_modalities(args)
+    job = quickstart.MainJob(quickstart.parse_args(["--workdir", str(tmp_path), *argv]))
     data, train, ev = tmp_path / "data", tmp_path / "train", tmp_path / "eval"
     checkpoint = train / "checkpoints" / "last" / "pretrained_model"
     return (
-        [str(c) for c in quickstart.demo_command(args, data, modalities)],
-        [str(c) for c in quickstart.train_command(args, data, train, modalities)],
-        [str(c) for c in quickstart.eval_command(args, checkpoint, ev, modalities)],
+        [str(c) for c in quickstart.demo_command(job, data)],
+        [str(c) for c in quickstart.train_command(job, data, train)],
+        [str(c) for c in quickstart.eval_command(job, checkpoint, ev)],
     )
+
+
+CONFIGS = quickstart.CONFIG_DIR
+TRAIN_CONFIG = json.loads((CONFIGS / "train.json").read_text())
+EVAL_CONFIG = json.loads((CONFIGS / "eval.json").read_text())
 
 
 def value(cmd, flag):
@@ -53,23 +57,45 @@ def test_an_unfinished_run_is_resumed(tmp_path):
     assert train[1:] == [f"--config_path={checkpoint / 'train_config.json'}", "--resume=true"]
 
 
-def test_default_difficulty_is_the_main_jobs_for_lift_tray_and_easy_elsewhere(tmp_path):
-    demos, _, evaluation = commands(tmp_path)
-    assert json.loads(demos[demos.index("--difficulty") + 1]) == json.loads(quickstart.MAIN_JOB_DIFFICULTY)
-    assert json.loads(value(evaluation, "--env.difficulty")) == json.loads(quickstart.MAIN_JOB_DIFFICULTY)
+def test_the_stages_run_from_the_config_files_and_record_demos_with_the_evaluation_envs_settings(tmp_path):
+    demos, train, evaluation = commands(tmp_path)
+    assert value(train, "--config_path") == str(CONFIGS / "train.json")
+    assert value(evaluation, "--config_path") == str(CONFIGS / "eval.json")
+    env = EVAL_CONFIG["env"]
+    assert demos[demos.index("--task") + 1] == env["task"] == value(evaluation, "--env.task")
+    assert json.loads(demos[demos.index("--difficulty") + 1]) == env["difficulty"]
+    assert json.loads(value(evaluation, "--env.difficulty")) == env["difficulty"]
+    assert demos[demos.index("--num-points") + 1] == str(env["num_points"])
+    box = demos[demos.index("--workspace-box") + 1 : demos.index("--workspace-box") + 7]
+    assert [float(v) for v in box] == [*env["workspace_box"][0], *env["workspace_box"][1]]
+    assert float(box[2]) > 0  # the crop starts above the table top
+    modalities = TRAIN_CONFIG["policy"]["modalities"]
+    assert demos[demos.index("--modalities") + 1 :] == modalities
+    assert value(evaluation, "--env.modalities") == value(train, "--policy.modalities") == f"[{','.join(modalities)}]"
+    # nothing the config files hold is repeated on the command line unless asked
+    assert not any(c.startswith(("--steps=", "--batch_size=", "--policy.down_dims=", "--eval.n_episodes=")) for c in train + evaluation)
+
+
+def test_another_task_starts_from_its_easy_preset(tmp_path):
     demos, _, evaluation = commands(tmp_path, "--task", "Handover-v0")
     assert demos[demos.index("--difficulty") + 1] == "easy" and value(evaluation, "--env.difficulty") == "easy"
 
 
-def test_training_and_evaluation_use_the_same_sampler_and_prediction_type(tmp_path):
-    _, train, evaluation = commands(tmp_path)
-    for cmd in (train, evaluation):
-        assert value(cmd, "--policy.noise_scheduler_type") == "DDIM"
-        assert value(cmd, "--policy.num_inference_steps") == "10"
-    assert value(train, "--policy.prediction_type") == "sample"
+def test_overrides_reach_every_stage_that_reads_them(tmp_path):
     _, train, evaluation = commands(tmp_path, "--noise-scheduler", "DDPM", "--inference-steps", "100",
-                                    "--prediction-type", "epsilon")
+                                    "--prediction-type", "epsilon", "--steps", "10", "--seed", "3",
+                                    "--eval-episodes", "5")
     for cmd in (train, evaluation):
         assert value(cmd, "--policy.noise_scheduler_type") == "DDPM"
         assert value(cmd, "--policy.num_inference_steps") == "100"
-    assert value(train, "--policy.prediction_type") == "epsilon"
+    assert value(train, "--policy.prediction_type") == "epsilon" and value(train, "--steps") == "10"
+    assert value(train, "--seed") == "3" and value(evaluation, "--seed") == str(3 + quickstart.EVAL_SEED_OFFSET)
+    assert value(evaluation, "--eval.n_episodes") == "5" and value(train, "--save_freq") == "10"
+
+
+def test_a_config_dir_without_its_files_is_refused(tmp_path, capsys):
+    import pytest
+
+    with pytest.raises(SystemExit):
+        quickstart.parse_args(["--config-dir", str(tmp_path)])
+    assert f"--config-dir {tmp_path} has no train.json" in capsys.readouterr().err

@@ -1,8 +1,9 @@
-"""benchmarks/reproduce.py: Wilson intervals, target verdicts in the report, and an end-to-end micro run (slow)."""
+"""benchmarks.reproduce: Wilson intervals, target verdicts in the report, and an end-to-end micro run (slow)."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -10,10 +11,11 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from reproduce.report import markdown, targets
-from reproduce.stats import summarize, wilson
+from benchmarks.reproduce import budget
+from benchmarks.reproduce.methods import eval_flags, modalities_of, trained_by
+from benchmarks.reproduce.report import markdown, paired, targets
+from benchmarks.reproduce.stats import mcnemar_exact, summarize, wilson
 
 
 def test_wilson_interval():
@@ -27,6 +29,52 @@ def test_wilson_interval():
         "success_rate": 0.5,
         "ci95": list(wilson(2, 4)),
     }
+
+
+def test_exact_mcnemar_counts_discordant_pairs_and_gives_the_binomial_p_value():
+    assert mcnemar_exact([1, 1, 1, 0, 0], [0, 0, 0, 0, 1]) == {"a_only": 3, "b_only": 1, "p_value": 0.625}
+    assert mcnemar_exact([True] * 10 + [False] * 40, [False] * 50)["p_value"] == pytest.approx(2 / 2**10)
+    assert mcnemar_exact([1, 0], [1, 0]) == {"a_only": 0, "b_only": 0, "p_value": 1.0}
+    with pytest.raises(ValueError, match="same episodes: got 2 and 3"):
+        mcnemar_exact([1, 0], [1, 0, 0])
+
+
+def test_single_experts_and_ablations_evaluate_the_hemidiff_checkpoint():
+    sensors = ("rgb", "pointcloud", "tactile")
+    assert trained_by("expert_rgb") == trained_by("no_router") == trained_by("hemidiff") == "hemidiff"
+    assert trained_by("feature_concat") == "feature_concat" and trained_by("diffusion_blind") == "diffusion_blind"
+    assert modalities_of("expert_rgb", sensors) == ("rgb",) and modalities_of("hemidiff", sensors) == sensors
+    assert modalities_of("diffusion_blind", sensors) == ()
+    assert eval_flags("expert_rgb", sensors) == [
+        "--policy.disabled_modalities=[pointcloud,tactile]",
+        "--policy.coordination_lambda=0",
+    ]
+    assert eval_flags("no_router", sensors) == ["--policy.router_mode=uniform"] and eval_flags("hemidiff", sensors) == []
+
+
+def test_budget_projects_from_measured_rates(tmp_path):
+    log = tmp_path / "train.log"
+    log.write_text("step:10 loss:1.0 updt_s:0.500 data_s:0.100\nstep:20 loss:0.9 updt_s:0.300 data_s:0.050\n")
+    assert budget.training_rate(log, wall=37.0, steps=20) == {"step_s": 0.35, "startup_s": 30.0}
+    log.write_text("no step lines")
+    with pytest.raises(RuntimeError, match="cannot measure seconds per step"):
+        budget.training_rate(log, wall=1.0, steps=20)
+    protocol = json.loads((ROOT / "benchmarks" / "protocols" / "cpu.json").read_text())
+    rate = lambda: {"train": {m: {"step_s": 1.0, "startup_s": 0.0} for m in ("diffusion_blind", "diffusion", "hemidiff", "feature_concat")},
+                    "eval": {m: {"episode_s": 1.0, "startup_s": 0.0} for m in ("diffusion_blind", "diffusion", "hemidiff", "feature_concat")},
+                    "demo_s": 1.0}
+    rows = budget.project(protocol, {t: rate() for t in protocol["tasks"]}, protocol["methods"], ["diffusion_blind", "diffusion"])
+    by_stage = {r["stage"].split(" (")[0]: r for r in rows}
+    grid = protocol["calibration"]["grid"]
+    cal = by_stage["LiftTray-v0: calibration, whole grid"]
+    assert cal["count"] == 2 * len(grid)
+    assert cal["seconds"] == 2 * sum(s["steps"] + protocol["calibration"]["eval_episodes"] for s in grid)
+    trainings = next(r for r in rows if r["stage"].startswith("LiftTray-v0: trainings"))
+    assert trainings["count"] == 2 and trainings["seconds"] == 2 * max(s["steps"] for s in grid)  # hemidiff, concat
+    evals = by_stage["LiftTray-v0: nominal evaluations, 50 episodes"]
+    assert evals["count"] == len(protocol["methods"]) and evals["seconds"] == 50 * len(protocol["methods"])
+    robustness = by_stage["LiftTray-v0: robustness, 50 episodes"]
+    assert robustness["count"] == 3 * len(protocol["robustness"]["perturbations"])
 
 
 def _synthetic(rates: dict[str, float], dropped: dict[str, float]) -> dict:
@@ -63,10 +111,29 @@ def test_report_flags_missed_targets():
     assert all(r["holds"] for r in targets(good)) and "falls short" not in markdown(good)
 
 
+def test_report_pairs_hemidiff_with_the_best_single_expert_and_feature_concat_on_the_same_seeds():
+    results = _synthetic({"expert_rgb": 0.2, "expert_tactile": 0.4, "feature_concat": 0.3, "hemidiff": 0.6}, {})
+    task = results["tasks"][0]
+    for cell in results["cells"].values():
+        k = cell[task]["successes"]
+        cell[task] |= {"per_episode": [True] * k + [False] * (50 - k), "seeds": list(range(50))}
+    rows = {r["other"]: r for r in paired(results)}
+    assert set(rows) == {"expert_tactile", "feature_concat"}
+    assert rows["expert_tactile"] | {"p_value": None} == {
+        "other": "expert_tactile", "tasks": task, "hemidiff": 0.6, "reference": 0.4, "n": 50,
+        "a_only": 10, "b_only": 0, "p_value": None,
+    }
+    assert rows["expert_tactile"]["p_value"] == pytest.approx(2 / 2**10)
+    assert "## Paired comparisons" in markdown(results)
+    results["cells"]["feature_concat"][task]["seeds"] = list(range(1, 51))  # other seeds: not paired
+    assert {r["other"] for r in paired(results)} == {"expert_tactile"}
+
+
 def _run(work: Path, results: Path, *extra: str) -> str:
     cmd = [
         sys.executable,
-        str(ROOT / "benchmarks" / "reproduce.py"),
+        "-m",
+        "benchmarks.reproduce",
         "--micro",
         "--workdir",
         str(work),
@@ -82,7 +149,13 @@ def _run(work: Path, results: Path, *extra: str) -> str:
 @pytest.mark.slow
 def test_micro_end_to_end_and_resume(tmp_path):
     work, out = tmp_path / "work", tmp_path / "results"
-    _run(work, out)
+    # the first run goes through the GPU protocol's script, two trainings / evaluations at a time
+    env = {**os.environ, "PROTOCOL": "micro", "JOBS": "2", "WORKDIR": str(work), "OUT": str(tmp_path)}
+    done = subprocess.run(["bash", str(ROOT / "benchmarks" / "gpu" / "run.sh")], cwd=ROOT, env=env, check=False,
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert (tmp_path / "gpu_card.txt").exists() and (tmp_path / "run.log").exists()
+    (tmp_path / "reproduce_micro").rename(out)
     results = json.loads((out / "results.json").read_text())
     task = "LiftTray-v0"
     for method in ("diffusion", "hemidiff"):
@@ -94,13 +167,27 @@ def test_micro_end_to_end_and_resume(tmp_path):
         dropped = results["robustness"][method][task]["modality_dropped"]
         assert dropped["n"] == 1 and "pointcloud" in dropped["env_modalities"]
     assert results["cells"]["diffusion"][task]["env_modalities"] == ["rgb"]
-    diag = results["diagnostics"][task]
+    assert results["cells"]["diffusion_blind"][task]["env_modalities"] == []
+    # the single expert is the HemiDiff checkpoint with the other experts disabled, on an env that observes tactile
+    expert = results["cells"]["expert_tactile"][task]
+    assert expert["checkpoint"] == results["cells"]["hemidiff"][task]["checkpoint"]
+    assert expert["env_modalities"] == ["tactile"] and expert["train_seconds"] is None
+    diag = results["diagnostics"][task]["nominal"]
     assert diag["expert_names"] == ["rgb", "pointcloud", "semantic", "tactile"]
     for arm in ("left", "right"):
         assert sum(diag["router_weights_mean"][arm].values()) == pytest.approx(1.0, abs=1e-4)
         assert all(len(c[arm]) == 4 for c in diag["chunks"])
     assert len(diag["expert_cosine_mean"]) == 6 and all(-1 <= v <= 1 for v in diag["expert_cosine_mean"].values())
+    dropped = results["diagnostics"][task]["modality_dropped"]
+    assert dropped["perturbation"] == "modality_dropped" and len(dropped["chunks"]) == len(diag["chunks"]) == 3
+    # the dropped point cloud is masked: no router weight on it in any chunk
+    assert all(c[arm][1] == 0 for c in dropped["chunks"] for arm in ("left", "right"))
+    hetero = results["heterogeneous"][task]
+    assert list(hetero) == ["rgb_expert", "hemidiff_router", "hemidiff_fixed", "feature_concat_paired"]
+    for row in hetero.values():
+        assert row["n"] == 1 and row["env_modalities"] == ["rgb", "tactile"] and len(row["stage_per_episode"]) == 1
     report = (out / "report.md").read_text()
+    assert "## Heterogeneous data on LiftTray-v0" in report and "| HemiDiff: the same experts, fixed equal weights |" in report
     assert (
         "| DP (LeRobot diffusion, RGB) | 0% [0, 79] (n=1) |" in report
         or "| DP (LeRobot diffusion, RGB) | 100%" in report
@@ -114,7 +201,8 @@ def test_micro_end_to_end_and_resume(tmp_path):
     trained = sorted((work / "train").rglob("model.safetensors"))
     stamps = [p.stat().st_mtime for p in trained]
     rerun = _run(work, out)
-    assert rerun.count("done, skipped") == 5 and "reproduce: report regenerated" in rerun  # 2+2 evals, diagnostics
+    # 4 nominal + 2 robustness evaluations, 4 heterogeneous rows, 2 diagnostics
+    assert rerun.count("done, skipped") == 12 and "reproduce: report regenerated" in rerun
     assert json.loads((out / "results.json").read_text())["cells"] == results["cells"]
     del results["robustness"]["hemidiff"][task]["modality_dropped"]
     (out / "results.json").write_text(json.dumps(results))
@@ -122,19 +210,22 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert (
         "hemidiff / LiftTray-v0 done, skipped" in log and "reproduce: hemidiff / LiftTray-v0 / modality_dropped" in log
     )
-    assert log.count("done, skipped") == 4  # the other four cells
+    assert log.count("done, skipped") == 11  # the other cells
     assert [p.stat().st_mtime for p in trained] == stamps
     assert json.loads((out / "results.json").read_text())["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
 
-    # Calibration reuses the diffusion checkpoint of the same setting (one evaluation); the chosen setting then
-    # feeds the main run, whose cells (same setting) stay done.
+    # Calibration reuses the blind and RGB diffusion checkpoints of the same setting (two evaluations); the chosen
+    # setting then feeds the main run, whose cells (same setting) stay done.
     _run(work, out, "--calibrate")
     cal = json.loads((out / "calibration.json").read_text())
     run = cal["runs"][task]["easy_2demos_2steps"]
-    assert run["n"] == 1 and run["setting"] == {"difficulty": "easy", "demos": 2, "steps": 2}
+    assert run["setting"] == {"difficulty": "easy", "demos": 2, "steps": 2}
+    assert run["diffusion"]["n"] == run["diffusion_blind"]["n"] == 1
+    assert run["diffusion"]["train_seconds"] is None and run["diffusion_blind"]["train_seconds"] is None
     assert cal["chosen"][task]["key"] == "easy_2demos_2steps"
-    assert cal["chosen"][task]["in_target"] is (0.2 <= run["success_rate"] <= 0.7)
+    blind_ok = run["diffusion_blind"]["success_rate"] <= 0.3
+    assert cal["chosen"][task]["in_target"] is (blind_ok and 0.2 <= run["diffusion"]["success_rate"] <= 0.7)
     assert "| LiftTray-v0 | easy | 2 | 2 |" in (out / "calibration.md").read_text()
     assert [p.stat().st_mtime for p in trained] == stamps
-    assert _run(work, out).count("done, skipped") == 5
+    assert _run(work, out).count("done, skipped") == 12
     assert json.loads((out / "results.json").read_text())["settings"][task]["source"] == "calibration"

@@ -1,1 +1,1 @@
-"""Paper-claims benchmark runner (Tables II-IV, Fig. 9/11 analogs) on gym_bimanual; entry point benchmarks/reproduce.py."""
+"""Paper-claims benchmark runner (Tables II-IV, Fig. 9/11 analogs) on gym_bimanual; run with `python -m benchmarks.reproduce`."""

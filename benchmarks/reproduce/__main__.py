@@ -1,14 +1,15 @@
 """Paper-claims benchmark (HemiDiff Tables II-IV, Fig. 9/11 analogs) on gym_bimanual, through the public CLIs.
 
-    .venv/bin/python benchmarks/reproduce.py --protocol small [--tasks PegInHole-v0] [--methods diffusion hemidiff]
-    .venv/bin/python benchmarks/reproduce.py --protocol small --calibrate     # choose demos/steps/difficulty first
-    .venv/bin/python benchmarks/reproduce.py --micro --workdir /tmp/w --results /tmp/r   # test-sized run
+    .venv/bin/python -m benchmarks.reproduce --protocol cpu --budget        # project the wall time first
+    .venv/bin/python -m benchmarks.reproduce --protocol cpu --calibrate     # choose difficulty/demos/steps per task
+    .venv/bin/python -m benchmarks.reproduce --protocol cpu [--tasks LiftTray-v0] [--methods diffusion hemidiff]
+    .venv/bin/python -m benchmarks.reproduce --micro --workdir /tmp/w --results /tmp/r   # test-sized run
 
 Every (method, task) cell trains with `lerobot-train --policy.type=...` on the same `hemidiff-demos` dataset and is
 evaluated with `lerobot-eval --env.type=bimanual` on fixed seeds; robustness cells are eval-only reruns of the same
 checkpoint with `--env.perturbations=...`. Resumable: a cell in results.json is never redone, a crashed training run
 resumes from its last checkpoint. Writes results.json, report.md (generated from the JSON) and PNG plots under
-benchmarks/results/reproduce/<protocol>/; `--commit` commits that folder after every cell.
+benchmarks/results/reproduce/<protocol>/ after every cell (commit that folder yourself).
 """
 
 from __future__ import annotations
@@ -17,21 +18,23 @@ import argparse
 import json
 import os
 import platform
-import subprocess
-import time
+import shutil
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from reproduce import cells
-from reproduce.diagnostics import rollout_diagnostics
-from reproduce.methods import METHODS
+from . import budget, cells, heterogeneous
+from .diagnostics import rollout_diagnostics
+from .methods import METHODS, trained_by
 
 CALIBRATION_METHODS = ["diffusion_blind", "diffusion"]
 """The calibration's pair: a blind policy that must fail, a camera policy that must land in the target range."""
-from reproduce.plots import write_plots
-from reproduce.report import calibration_markdown, markdown
+from .plots import write_plots
+from .report import calibration_markdown, markdown
 
 HERE = Path(__file__).parent
-PROTOCOLS = HERE / "protocols"
+BENCHMARKS = HERE.parent
+PROTOCOLS = BENCHMARKS / "protocols"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -41,9 +44,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--tasks", nargs="+", help="subset of the protocol's tasks")
     parser.add_argument("--methods", nargs="+", choices=list(METHODS), help="subset of the protocol's methods")
     parser.add_argument("--calibrate", action="store_true", help="run the diffusion calibration grid and exit")
+    parser.add_argument(
+        "--jobs", type=int, default=1, help="trainings and evaluations run at once (a GPU protocol: several on one card)"
+    )
+    parser.add_argument(
+        "--budget", action="store_true", help="measure this machine's rates, project the protocol's wall time, exit"
+    )
     parser.add_argument("--workdir", type=Path, help="datasets, checkpoints, logs (default runs/reproduce/<protocol>)")
     parser.add_argument("--results", type=Path, help="results folder (default benchmarks/results/reproduce/<protocol>)")
-    parser.add_argument("--commit", action="store_true", help="git-commit the results folder after every cell")
     args = parser.parse_args(argv)
     if args.micro:
         args.protocol = "micro"
@@ -54,28 +62,15 @@ def load_json(path: Path, default: dict) -> dict:
     return json.loads(path.read_text()) if path.exists() else default
 
 
-def commit(folder: Path, message: str) -> None:
-    """Commit only `folder` (retrying while another process holds the index lock)."""
-    for _ in range(10):
-        add = subprocess.run(["git", "add", str(folder)], check=False, capture_output=True, text=True)
-        done = add.returncode == 0 and subprocess.run(
-            ["git", "commit", "-q", "-m", message, "--", str(folder)], check=False, capture_output=True, text=True
-        ).returncode in (0, 1)
-        if done and "index.lock" not in add.stderr:
-            return
-        time.sleep(3)
-    print(f"reproduce: could not commit {folder}: {add.stderr.strip()}")
-
-
 def setting_key(setting: dict) -> str:
     """The name of a training setting (difficulty, demos, steps) in results and folder names."""
     return f"{setting['difficulty']}_{setting['demos']}demos_{setting['steps']}steps"
 
 
-def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path, git: bool) -> None:
+def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path) -> None:
     """Per task, try the calibration grid in order until a setting is one where perception matters: the blind
     baseline (LeRobot diffusion on the state only) at most `blind_max` and LeRobot diffusion with RGB within
-    `target`. Every run is saved (and committed with `git`) as it finishes."""
+    `target`. Every run is saved as it finishes."""
     c = protocol["calibration"]
     path = out / "calibration.json"
     cal = load_json(path, {"protocol": name, "runs": {}, "chosen": {}})
@@ -89,8 +84,6 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
         path.write_text(json.dumps(cal, indent=2))
         (out / "calibration.md").write_text(calibration_markdown(cal))
         print(f"reproduce: calibration {message}", flush=True)
-        if git:
-            commit(out, f"reproduce {name}: calibration {message}")
 
     def in_target(run: dict) -> bool:
         blind, rgb = (run[m]["success_rate"] for m in CALIBRATION_METHODS)
@@ -124,6 +117,29 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
     print(calibration_markdown(cal))
 
 
+def machine(protocol: dict) -> str:
+    return f"{platform.node()} ({platform.machine()}, {os.cpu_count()} CPUs, device {protocol['train']['device']})"
+
+
+def project_budget(work: Path, protocol: dict, name: str, tasks: list[str], methods: list[str], out: Path) -> None:
+    """Probe the rates of every policy the protocol trains on each task (runs under `work`, removed afterwards),
+    then write budget.json and budget.md with the projected wall time."""
+    before = budget.load()
+    trained = list(dict.fromkeys([*CALIBRATION_METHODS, *(trained_by(m) for m in methods)]))
+    rates = {task: budget.probe(work, protocol, task, trained) for task in tasks}
+    result = {
+        "protocol": name,
+        "machine": machine(protocol),
+        "load": [before, budget.load()],
+        "rates": rates,
+        "rows": budget.project(protocol, rates, methods, CALIBRATION_METHODS),
+    }
+    (out / "budget.json").write_text(json.dumps(result, indent=2))
+    (out / "budget.md").write_text(budget.markdown(result))
+    shutil.rmtree(work, ignore_errors=True)
+    print(budget.markdown(result))
+
+
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
@@ -132,10 +148,12 @@ def main(argv: list[str] | None = None) -> None:
     tasks = [t for t in protocol["tasks"] if not args.tasks or t in args.tasks]
     methods = [m for m in protocol["methods"] if not args.methods or m in args.methods]
     work = (args.workdir or Path("runs/reproduce") / name).resolve()
-    out = args.results or HERE / "results" / "reproduce" / name
+    out = args.results or BENCHMARKS / "results" / "reproduce" / name
     out.mkdir(parents=True, exist_ok=True)
     if args.calibrate:
-        return calibrate(work, protocol, name, tasks, out, args.commit)
+        return calibrate(work, protocol, name, tasks, out)
+    if args.budget:
+        return project_budget(work / "budget", protocol, name, tasks, methods, out)
 
     chosen = load_json(out / "calibration.json", {"chosen": {}})["chosen"]
     path = out / "results.json"
@@ -143,8 +161,7 @@ def main(argv: list[str] | None = None) -> None:
     results.update(
         protocol=name,
         protocol_settings=protocol,
-        machine=f"{platform.node()} ({platform.machine()}, "
-        f"{os.cpu_count()} CPUs, device {protocol['train']['device']})",
+        machine=machine(protocol),
         tasks=sorted(set(results.get("tasks", [])) | set(tasks), key=protocol["tasks"].index),
         methods=sorted(set(results.get("methods", [])) | set(methods), key=protocol["methods"].index),
     )
@@ -160,58 +177,100 @@ def main(argv: list[str] | None = None) -> None:
                 "source": "protocol default",
             }
 
+    lock = threading.Lock()
+
     def save(message: str) -> None:
-        path.write_text(json.dumps(results, indent=2))
-        (out / "report.md").write_text(markdown(results))
-        write_plots(results, out)
-        print(f"reproduce: {message}", flush=True)
-        if args.commit:
-            commit(out, f"reproduce {name}: {message}")
+        with lock:
+            path.write_text(json.dumps(results, indent=2))
+            (out / "report.md").write_text(markdown(results))
+            write_plots(results, out)
+            print(f"reproduce: {message}", flush=True)
+
+    def setting_of(task: str) -> dict:
+        return {k: v for k, v in settings[task].items() if k != "source"}
+
+    pending = []  # (table, keys, task, fn) of every cell not yet done under its task's setting
 
     def cell(table: dict, keys: list[str], task: str, fn) -> None:
-        """Run `fn` for a missing cell (or one recorded under other training settings of `task`); save at once."""
         *parents, last = keys
         for k in parents:
             table = table.setdefault(k, {})
-        setting = {k: v for k, v in settings[task].items() if k != "source"}
-        if table.get(last, {}).get("setting") == setting:
+        if table.get(last, {}).get("setting") == setting_of(task):
             print(f"reproduce: {' / '.join(keys)} done, skipped", flush=True)
-            return
-        table[last] = {**fn(setting), "setting": setting}
-        save(" / ".join(keys))
+        else:
+            pending.append((table, keys, task, fn))
 
-    def nominal(method: str, task: str, setting: dict) -> dict:
-        checkpoint, seconds = cells.train(work, protocol, method, task, setting)
+    train_seconds: dict[tuple[str, str], float | None] = {}
+
+    def train(method: str, task: str) -> Path:
+        checkpoint, seconds = cells.train(work, protocol, method, task, setting_of(task))
+        if seconds is not None:
+            train_seconds[(trained_by(method), task)] = seconds
+        return checkpoint
+
+    def nominal(method: str, task: str) -> dict:
+        checkpoint = train(method, task)
         result = cells.evaluate(
-            work, protocol, method, task, checkpoint, setting["difficulty"], protocol["eval"]["episodes"]
+            work, protocol, method, task, checkpoint, settings[task]["difficulty"], protocol["eval"]["episodes"]
         )
+        seconds = train_seconds.get((trained_by(method), task)) if method == trained_by(method) else None
         return {**result, "train_seconds": seconds, "checkpoint": str(checkpoint.relative_to(work))}
 
     for method in methods:
         for task in tasks:
-            cell(results["cells"], [method, task], task, lambda s, m=method, t=task: nominal(m, t, s))
+            cell(results["cells"], [method, task], task, lambda m=method, t=task: nominal(m, t))
 
     rob = protocol["robustness"]
     for method in (m for m in rob["methods"] if m in methods):
         for task in (t for t in rob["tasks"] if t in tasks):
             for pert in rob["perturbations"]:
 
-                def perturbed(s, m=method, t=task, x=pert):
-                    checkpoint, _ = cells.train(work, protocol, m, t, s)
+                def perturbed(m=method, t=task, x=pert):
                     return cells.evaluate(
-                        work, protocol, m, t, checkpoint, s["difficulty"], protocol["eval"]["episodes"], x
+                        work, protocol, m, t, train(m, t), settings[t]["difficulty"], protocol["eval"]["episodes"], x
                     )
 
                 cell(results["robustness"], [method, task, pert], task, perturbed)
 
+    hetero = protocol.get("heterogeneous")
+    if hetero and hetero["task"] in tasks and "hemidiff" in methods:
+        for row in heterogeneous.ROWS:
+            cell(results.setdefault("heterogeneous", {}), [hetero["task"], row], hetero["task"],
+                 lambda r=row: heterogeneous.evaluate_row(work, protocol, hetero["task"], setting_of(hetero["task"]), r))
+
     if "hemidiff" in methods:
+        diag = protocol["diagnostics"]
         for task in tasks:
+            cases = [None] + ([diag["perturbation"]] if diag.get("perturbation") and task == diag["router_plot_task"] else [])
+            for pert in cases:
 
-            def diagnose(s, t=task):
-                checkpoint, _ = cells.train(work, protocol, "hemidiff", t, s)
-                return rollout_diagnostics(checkpoint, protocol, t, s["difficulty"], protocol["diagnostics"]["seed"])
+                def diagnose(t=task, x=pert):
+                    checkpoint = train("hemidiff", t)
+                    return rollout_diagnostics(checkpoint, protocol, t, settings[t]["difficulty"], diag["seed"], x)
 
-            cell(results["diagnostics"], [task], task, diagnose)
+                cell(results["diagnostics"], [task, pert or "nominal"], task, diagnose)
+
+    def complete(table: dict, keys: list[str], task: str, fn) -> None:
+        value = {**fn(), "setting": setting_of(task)}
+        with lock:
+            table[keys[-1]] = value
+        save(" / ".join(keys))
+
+    if args.jobs > 1 and pending:
+        # Trainings first, `jobs` at a time (each task's demos once, before its trainings), then the evaluations.
+        needed = list(dict.fromkeys((trained_by(m), t) for m in methods for t in tasks))
+        with ThreadPoolExecutor(args.jobs) as pool:
+            list(pool.map(lambda t: cells.demos(work, protocol, t, settings[t]["difficulty"], settings[t]["demos"]), tasks))
+            jobs = [pool.submit(train, m, t) for m, t in needed]
+            if hetero and hetero["task"] in tasks and "hemidiff" in methods:
+                jobs.append(pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"])))
+            for job in jobs:
+                job.result()
+            for job in [pool.submit(complete, *c) for c in pending]:
+                job.result()
+    else:
+        for c in pending:
+            complete(*c)
     save("report regenerated")
 
 

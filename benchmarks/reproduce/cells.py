@@ -12,7 +12,10 @@ from pathlib import Path
 from .methods import METHODS, eval_flags, modalities_of, trained_by
 from .stats import summarize
 
-BIN = Path(sys.executable).parent
+LEROBOT_TRAIN = (sys.executable, "-m", "lerobot.scripts.lerobot_train")
+LEROBOT_EVAL = (sys.executable, "-m", "lerobot.scripts.lerobot_eval")
+HEMIDIFF_DEMOS = (sys.executable, "-m", "lerobot_hemidiff.cli.demos")
+"""The CLIs, run as modules of this interpreter (also where their console scripts are not on PATH)."""
 
 
 def run(cmd: list, log: Path) -> float:
@@ -24,7 +27,7 @@ def run(cmd: list, log: Path) -> float:
         f.flush()
         code = subprocess.run([str(c) for c in cmd], check=False, stdout=f, stderr=subprocess.STDOUT).returncode
     if code:
-        raise RuntimeError(f"{Path(str(cmd[0])).name} failed ({code}); see {log}:\n" + log.read_text()[-3000:])
+        raise RuntimeError(f"{' '.join(map(str, cmd[:3]))} failed ({code}); see {log}:\n" + log.read_text()[-3000:])
     return time.monotonic() - start
 
 
@@ -61,15 +64,25 @@ def sensor_args(protocol: dict, flag: str, modalities) -> list[str]:
     ]
 
 
-def demos(work: Path, protocol: dict, task: str, difficulty: str, episodes: int) -> Path:
-    """A dataset of at least `episodes` scripted demos of `task` (all sensor modalities and the environment-state
-    copy of the robot state), shared by every method."""
-    root = work / "data" / f"{task}_{difficulty}"
+def demos(
+    work: Path,
+    protocol: dict,
+    task: str,
+    difficulty: str,
+    episodes: int,
+    modalities: list[str] | None = None,
+    seed: int = 0,
+    name: str | None = None,
+) -> Path:
+    """A dataset of at least `episodes` scripted demos of `task` from seed `seed` on (default: all the protocol's
+    sensor modalities and the environment-state copy of the robot state, shared by every method)."""
+    name = name or f"{task}_{difficulty}"
+    root = work / "data" / name
     info = root / "meta" / "info.json"
     if not info.exists() or json.loads(info.read_text())["total_episodes"] < episodes:
         run(
             [
-                BIN / "hemidiff-demos",
+                *HEMIDIFF_DEMOS,
                 "--task",
                 task,
                 "--episodes",
@@ -77,15 +90,15 @@ def demos(work: Path, protocol: dict, task: str, difficulty: str, episodes: int)
                 "--root",
                 root,
                 "--repo-id",
-                f"local/{task}_{difficulty}",
+                f"local/{name}",
                 "--difficulty",
                 difficulty_arg(protocol, task, difficulty),
                 "--seed",
-                0,
+                seed,
                 "--environment-state",
-                *sensor_args(protocol, "--", protocol["sensors"]["modalities"]),
+                *sensor_args(protocol, "--", modalities or protocol["sensors"]["modalities"]),
             ],
-            work / "logs" / f"demos_{task}_{difficulty}.log",
+            work / "logs" / f"demos_{name}.log",
         )
     return root
 
@@ -113,30 +126,40 @@ def policy_flags(protocol: dict, name: str, steps: int) -> list[str]:
 def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict) -> tuple[Path, float | None]:
     """Train the checkpoint method `method_name` is evaluated on for `task`, resuming a crashed run; its final
     checkpoint and the seconds spent now (None: trained earlier, e.g. by the calibration or another row)."""
-    method_name, t = trained_by(method_name), protocol["train"]
+    method_name = trained_by(method_name)
     steps, difficulty, n = setting["steps"], setting["difficulty"], setting["demos"]
     data = demos(work, protocol, task, difficulty, n)
     out = work / "train" / f"{method_name}__{task}__{difficulty}_{n}demos_{steps}steps"
+    flags = [*policy_flags(protocol, method_name, steps), f"--dataset.episodes=[{','.join(map(str, range(n)))}]"]
+    return lerobot_train(work, protocol, out, steps, flags, data)
+
+
+def lerobot_train(
+    work: Path, protocol: dict, out: Path, steps: int, flags: list[str], data: Path
+) -> tuple[Path, float | None]:
+    """One lerobot-train run of `steps` steps on the dataset at `data` with the protocol's training settings and
+    `flags` (`--policy.*`, `--dataset.*`), in `out`, resuming a crashed run; its final checkpoint and the seconds
+    spent now (None: done earlier)."""
+    t = protocol["train"]
     final = out / "checkpoints" / f"{steps:06d}" / "pretrained_model"
     if (final / "model.safetensors").exists():
         return final, None
     last = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
     if last.exists():
-        cmd = [BIN / "lerobot-train", f"--config_path={last}", "--resume=true"]
+        cmd = [*LEROBOT_TRAIN, f"--config_path={last}", "--resume=true"]
     else:
         shutil.rmtree(out, ignore_errors=True)
         cmd = [
-            BIN / "lerobot-train",
-            *policy_flags(protocol, method_name, steps),
-            f"--dataset.repo_id=local/{task}",
+            *LEROBOT_TRAIN,
+            *flags,
+            f"--dataset.repo_id=local/{data.name}",
             f"--dataset.root={data}",
-            f"--dataset.episodes=[{','.join(map(str, range(n)))}]",
             "--policy.push_to_hub=false",
             f"--policy.device={t['device']}",
             f"--steps={steps}",
             f"--batch_size={t['batch_size']}",
             f"--save_freq={min(t['save_freq'], steps)}",
-            "--log_freq=100",
+            f"--log_freq={min(100, max(1, steps // 2))}",
             f"--num_workers={t['num_workers']}",
             f"--seed={t['seed']}",
             "--wandb.enable=false",
@@ -155,30 +178,58 @@ def evaluate(
     episodes: int,
     perturbation: str | None = None,
 ) -> dict:
-    """lerobot-eval of one checkpoint on the protocol's fixed seeds; per-episode successes and their summary."""
-    method, e, sensors = METHODS[method_name], protocol["eval"], tuple(protocol["sensors"]["modalities"])
+    """lerobot-eval of method `method_name` on its checkpoint, on the protocol's fixed seeds (`run_eval`)."""
+    method, sensors = METHODS[method_name], tuple(protocol["sensors"]["modalities"])
+    return run_eval(
+        work, protocol, task, checkpoint, difficulty, episodes,
+        label=method_name,
+        modalities=modalities_of(method_name, sensors),
+        flags=eval_flags(method_name, sensors),
+        environment_state=method.environment_state,
+        perturbation=perturbation,
+    )
+
+
+def run_eval(
+    work: Path,
+    protocol: dict,
+    task: str,
+    checkpoint: Path,
+    difficulty: str,
+    episodes: int,
+    *,
+    label: str,
+    modalities: tuple[str, ...],
+    flags: list[str] = (),
+    environment_state: bool = False,
+    perturbation: str | None = None,
+) -> dict:
+    """lerobot-eval of one checkpoint (with `--policy.*` overrides `flags`) on the protocol's fixed seeds, the env
+    observing `modalities` plus what a perturbation needs; per-episode successes and stages reached, and their
+    summary."""
+    e, sensors = protocol["eval"], tuple(protocol["sensors"]["modalities"])
     settings = protocol["robustness"]["perturbations"][perturbation] if perturbation else None
     needs = {"occlusion_patch": "rgb", "viewpoint_shift": "rgb", "lighting": "rgb", "tactile_failure": "tactile"}
     extra = [needs[k] for k in settings or {} if k in needs]
     extra += [v["name"] for k, v in (settings or {}).items() if k == "drop_modality"]
-    modalities = [m for m in sensors if m in set(modalities_of(method_name, sensors)) | set(extra)]
-    out = work / "eval" / f"{method_name}__{task}__{checkpoint.parent.parent.parent.name}__{perturbation or 'nominal'}_{episodes}eps"
+    observed = [m for m in sensors if m in set(modalities) | set(extra)]
+    out = work / "eval" / f"{label}__{checkpoint.parent.parent.parent.name}__{perturbation or 'nominal'}_{episodes}eps"
     shutil.rmtree(out, ignore_errors=True)
     cmd = [
-        BIN / "lerobot-eval",
+        *LEROBOT_EVAL,
         f"--policy.path={checkpoint}",
-        *eval_flags(method_name, sensors),
+        *flags,
         "--env.type=bimanual",
         f"--env.task={task}",
         f"--env.difficulty={difficulty_arg(protocol, task, difficulty)}",
-        *sensor_args(protocol, "--env.", modalities),
+        *sensor_args(protocol, "--env.", observed),
         f"--eval.n_episodes={episodes}",
         "--eval.batch_size=1",
         f"--seed={e['seed']}",
         f"--policy.device={protocol['train']['device']}",
         f"--output_dir={out}",
     ]
-    if method.environment_state:
+    if environment_state:
         cmd.append("--env.environment_state=true")
     if e.get("episode_length"):
         cmd.append(f"--env.episode_length={e['episode_length']}")
@@ -186,11 +237,34 @@ def evaluate(
         cmd.append(f"--env.perturbations={json.dumps(settings)}")
     seconds = run(cmd, work / "logs" / f"eval_{out.name}.log")
     info = json.loads((out / "eval_info.json").read_text())
-    successes = [bool(s) for task_info in info["per_task"] for s in task_info["metrics"]["successes"]]
+    metrics = [task_info["metrics"] for task_info in info["per_task"]]
+    successes = [bool(s) for m in metrics for s in m["successes"]]
+    max_rewards = [float(r) for m in metrics for r in m["max_rewards"]]
+    stages = num_stages(task, difficulty_arg(protocol, task, difficulty))
     return {
         **summarize(successes),
         "per_episode": successes,
+        "stage_per_episode": [stage_reached(r, stages) for r in max_rewards],
         "seeds": [e["seed"] + i for i in range(episodes)],
         "eval_seconds": round(seconds, 1),
-        "env_modalities": modalities,
+        "env_modalities": observed,
     }
+
+
+def num_stages(task: str, difficulty: str) -> int:
+    """Stages of `task` at a difficulty (a preset name or the JSON of its fields): Handover and OccludedRetrieve add
+    a placing stage from medium on."""
+    import gym_bimanual  # noqa: F401  (registers the tasks)
+    import gymnasium as gym
+
+    env = gym.make(f"gym_bimanual/{task}", modalities=(), difficulty=json.loads(difficulty) if difficulty.startswith("{") else difficulty)
+    try:
+        return env.unwrapped.num_stages
+    finally:
+        env.close()
+
+
+def stage_reached(max_reward: float, stages: int) -> int:
+    """The highest stage an episode reached, from its max staged reward (stage + progress) / (stages + 1); a success
+    (reward 1) counts as stage `stages + 1`."""
+    return min(stages + 1, int(max_reward * (stages + 1) + 1e-9))

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+from .heterogeneous import ROWS as HETEROGENEOUS_ROWS
 from .methods import METHODS, SINGLE_EXPERTS
 from .stats import mcnemar_exact
 
@@ -83,7 +84,8 @@ def paired(results: dict) -> list[dict]:
     hemi = results["cells"].get("hemidiff", {})
     for other in (best_single_expert(results), "feature_concat"):
         cells = results["cells"].get(other, {}) if other else {}
-        tasks = [t for t in results["tasks"] if t in hemi and t in cells and hemi[t]["seeds"] == cells[t]["seeds"]]
+        tasks = [t for t in results["tasks"] if t in hemi and t in cells and hemi[t].get("seeds") == cells[t].get("seeds")]
+        tasks = [t for t in tasks if hemi[t].get("seeds")]
         groups = [(t, [t]) for t in tasks] + ([("all tasks", tasks)] if len(tasks) > 1 else [])
         for label, group in groups:
             a = [x for t in group for x in hemi[t]["per_episode"]]
@@ -106,7 +108,7 @@ def markdown(results: dict) -> str:
         p["description"],
         "",
         (
-            f"Machine: {results['machine']}. Generated from `results.json` by `benchmarks/reproduce.py`; every number "
+            f"Machine: {results['machine']}. Generated from `results.json` by `python -m benchmarks.reproduce`; every number "
             "comes from a run recorded there. Cells: success rate [95% Wilson interval] (evaluation episodes), fixed "
             f"seeds {p['eval']['seed']} + k."
         ),
@@ -150,6 +152,24 @@ def markdown(results: dict) -> str:
                     + " | ".join(_cell(rob.get(m, {}).get(task, {}).get(x)) for x in perts)
                     + " |"
                 )
+    for task, rows in results.get("heterogeneous", {}).items():
+        top = max(max(r["stage_per_episode"], default=0) for r in rows.values())
+        out += [
+            "",
+            f"## Heterogeneous data on {task} (Section IV-D analog)",
+            "",
+            (
+                f"RGB expert on the task's demos recorded with RGB only; tactile expert, router and Feature Concat on "
+                f"1/{p['heterogeneous']['paired_ratio']} as many other demos recorded with RGB and tactile. Stage "
+                "columns: share of episodes that reached at least that stage (the last is success)."
+            ),
+            "",
+            "| policy | success [95% CI] | " + " | ".join(f"stage >= {k}" for k in range(1, top + 1)) + " |",
+            "|---|---|" + "---|" * top,
+        ]
+        for name, r in rows.items():
+            reach = [sum(x >= k for x in r["stage_per_episode"]) / r["n"] for k in range(1, top + 1)]
+            out.append(f"| {HETEROGENEOUS_ROWS[name]} | {_cell(r)} | " + " | ".join(f"{100 * x:.0f}%" for x in reach) + " |")
     pairs = paired(results)
     if pairs:
         out += [
@@ -179,20 +199,21 @@ def markdown(results: dict) -> str:
             "",
             (
                 "Training length and data per task are in the settings table above. Router weights: mean per arm "
-                "over one evaluation-seed episode of the HemiDiff checkpoint; cosine: mean pairwise cosine "
-                "similarity of the experts' noise predictions on the same noisy chunk (t at 10%, 50%, 100% of the "
-                "schedule) at every chunk of that episode (near 1: the experts agree and composition adds little)."
+                "over one episode of the HemiDiff checkpoint (a seed outside the evaluation seeds); cosine: mean "
+                "pairwise cosine similarity of the experts' predictions along each chunk's reverse diffusion, "
+                "averaged over the episode's chunks (near 1: the experts agree and composition adds little)."
             ),
             "",
-            "| task | episode success | router weights left | router weights right | expert cosine |",
-            "|---|---|---|---|---|",
+            "| task | case | episode success | router weights left | router weights right | expert cosine |",
+            "|---|---|---|---|---|---|",
         ]
-        for task, d in results.get("diagnostics", {}).items():
-            fmt = lambda w: ", ".join(f"{k} {v:.2f}" for k, v in w.items())
-            out.append(
-                f"| {task} | {d['success']} | {fmt(d['router_weights_mean']['left'])} | "
-                f"{fmt(d['router_weights_mean']['right'])} | {fmt(d['expert_cosine_mean'])} |"
-            )
+        for task, cases in results.get("diagnostics", {}).items():
+            for case, d in cases.items():
+                fmt = lambda w: ", ".join(f"{k} {v:.2f}" for k, v in w.items())
+                out.append(
+                    f"| {task} | {case} | {d['success']} | {fmt(d['router_weights_mean']['left'])} | "
+                    f"{fmt(d['router_weights_mean']['right'])} | {fmt(d['expert_cosine_mean'])} |"
+                )
     out += [
         "",
         "## Plots",

@@ -76,6 +76,13 @@ class HemiDiffModel(nn.Module):
         return compose_noise(self.expert_noise(noisy, timesteps, conds), *weights, self.arm_masks)
 
 
+def expert_cosine(expert_eps: Tensor) -> Tensor:
+    """(N, N) cosine similarity between the N experts' predictions (N, B, horizon, action_dim), averaged over the
+    batch: how much the experts agree (1 on the diagonal)."""
+    flat = torch.nn.functional.normalize(expert_eps.flatten(2).float(), dim=-1)
+    return torch.einsum("ibd,jbd->ij", flat, flat) / flat.shape[1]
+
+
 class HemiDiffPolicy(PreTrainedPolicy):
     """Hemispheric Diffusion (HemiDiff) for bimanual manipulation."""
 
@@ -196,8 +203,12 @@ class HemiDiffPolicy(PreTrainedPolicy):
         # All experts' U-Nets in one batched computation per step; time embeddings and FiLM terms once per chunk.
         denoiser = model.ensemble.prepare_chunk(conds, self.noise_scheduler.timesteps)
 
+        cosines: list[Tensor] = []
+
         def predict_noise(sample: Tensor, t: Tensor) -> Tensor:
-            return compose_noise(denoiser.at(sample, t), *weights, model.arm_masks)
+            expert_eps = denoiser.at(sample, t)
+            cosines.append(expert_cosine(expert_eps))
+            return compose_noise(expert_eps, *weights, model.arm_masks)
 
         guide = self.guide_factory(self, batch)
         actions = reverse_diffusion(self.noise_scheduler, predict_noise, noise, generator=generator, guide=guide)
@@ -206,6 +217,8 @@ class HemiDiffPolicy(PreTrainedPolicy):
             "router_weights_right": weights[1].detach().cpu(),
             "expert_names": list(self.expert_names),
         }
+        if cosines:  # empty only when a caller's scheduler has no reverse steps
+            self.last_info["expert_cosine"] = torch.stack(cosines).mean(0).cpu()
         if isinstance(guide, ChunkGuide) and guide.history:
             self.last_info["coordination_energy_first_step"] = guide.history[0].energy.detach().cpu()
             self.last_info["coordination_energy_final"] = guide.energy(actions).detach().cpu()

@@ -1,13 +1,14 @@
 """`hemidiff-quickstart`: the project's main job, end to end on a CPU.
 
 1. scripted demonstrations of a gym_bimanual task -> a local LeRobotDataset (`hemidiff-demos`);
-2. train a small HemiDiff on them with LeRobot's own `lerobot-train --policy.type=hemidiff`;
-3. evaluate the checkpoint in simulation with `lerobot-eval --env.type=bimanual`, printing the success rate and where
-   the checkpoint and the rollout videos are.
+2. train a HemiDiff on them with LeRobot's own `lerobot-train --config_path=configs/main_job/train.json`;
+3. evaluate the checkpoint in simulation with `lerobot-eval --config_path=configs/main_job/eval.json`, printing the
+   success rate and where the checkpoint and the rollout videos are.
 
-Every stage is resumable: demos append to the dataset and skip episodes already recorded, a finished training run is
-not repeated, and the evaluation is rerun only when asked (`--force-eval`). Defaults were chosen by measurement (see
-`benchmarks/results/quickstart.md`).
+The run's settings are the two config files (`--config-dir`); each option below overrides one field of them for
+all three stages (the demos are recorded with the evaluation env's settings and the policy's modalities). Every
+stage is resumable: demos append to the dataset and skip episodes already recorded, a finished training run is not
+repeated, and the evaluation is rerun only when asked (`--force-eval`).
 """
 
 from __future__ import annotations
@@ -20,52 +21,80 @@ import sys
 import time
 from pathlib import Path
 
-from gym_bimanual.constants import WORKSPACE_BOX
-
 from lerobot_hemidiff.configuration_hemidiff import NOISE_SCHEDULERS, PREDICTION_TYPES
 
 BIN = Path(sys.executable).parent
-MAIN_JOB_DIFFICULTY = '{"xy_range": [0.01, 0.01], "yaw_range_deg": 2.0}'
-"""The default difficulty of LiftTray-v0 here: easy with the tray's pose randomised by +-1 cm and +-2 degrees instead
-of +-3-4 cm and +-5 degrees: what the main job learns on a 2-core CPU (benchmarks/results/quickstart.md)."""
-TABLE_FREE_BOX = (*WORKSPACE_BOX[0][:2], 0.008, *WORKSPACE_BOX[1])
-"""Default crop box of the main job: the environment's workspace box without the table top."""
+CONFIG_DIR = Path(__file__).resolve().parents[3] / "configs" / "main_job"
+"""The repository's `configs/main_job/` (train.json, eval.json)."""
+EVAL_SEED_OFFSET = 10_000
+"""With `--seed S` the evaluation runs from seed S + EVAL_SEED_OFFSET, away from the demos' seeds S, S+1, ..."""
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="hemidiff-quickstart", description=__doc__.splitlines()[0])
-    parser.add_argument("--task", default="LiftTray-v0", help="gym_bimanual task id (without the namespace)")
-    parser.add_argument("--difficulty", default=None, help="task difficulty: a preset (easy, medium, hard) or a JSON "
-                        "dict of the task's difficulty fields, the rest from easy (default: LiftTray's "
-                        "MAIN_JOB_DIFFICULTY, easy for the other tasks)")
+    parser.add_argument("--config-dir", type=Path, default=CONFIG_DIR, help="folder with train.json (lerobot-train) "
+                        "and eval.json (lerobot-eval) (default: the repository's configs/main_job)")
+    parser.add_argument("--task", help="gym_bimanual task id (without the namespace)")
+    parser.add_argument("--difficulty", help="task difficulty: a preset (easy, medium, hard) or a JSON dict of the "
+                        "task's difficulty fields, the rest from easy")
     parser.add_argument("--episodes", type=int, default=100, help="successful scripted demonstrations to record")
-    parser.add_argument("--modalities", nargs="+", default=["tactile"], help="sensor modalities "
-                        "recorded and used by the experts besides the state (rgb, pointcloud, semantic, tactile)")
-    parser.add_argument("--num-points", type=int, default=128, help="points per point cloud")
-    parser.add_argument("--workspace-box", nargs=6, type=float, default=list(TABLE_FREE_BOX),
-                        metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"), help="point-cloud crop box (m); the default "
-                        "starts 8 mm above the table top, so the points land on the objects and arms (DP3's crop)")
-    parser.add_argument("--steps", type=int, default=3000, help="training steps")
-    parser.add_argument("--batch-size", type=int, default=64, help="training batch size")
-    parser.add_argument("--down-dims", default="[64,128,256]", help="U-Net channels per stage")
-    parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, default="sample", help="what the experts' "
-                        "U-Nets predict: the noise (epsilon, the policy's default) or the clean action chunk (sample)")
-    parser.add_argument("--save-freq", type=int, default=None, help="checkpoint every N steps (default: at the end)")
-    parser.add_argument("--num-workers", type=int, default=0, help="data-loader processes; 0 reads in the training "
-                        "process, which the fast dataset reader makes cheap, and leaves every core to the update")
-    parser.add_argument("--eval-episodes", type=int, default=20, help="evaluation episodes")
-    parser.add_argument("--noise-scheduler", choices=NOISE_SCHEDULERS, default="DDIM", help="sampler stored in the "
-                        "checkpoint and used by the evaluation")
-    parser.add_argument("--inference-steps", type=int, default=10, help="reverse steps (network evaluations) per "
-                        "chunk, stored in the checkpoint and used by the evaluation")
+    parser.add_argument("--modalities", nargs="+", help="sensor modalities recorded and used by the experts besides "
+                        "the state (rgb, pointcloud, semantic, tactile; `state` alone: a state expert)")
+    parser.add_argument("--num-points", type=int, help="points per point cloud")
+    parser.add_argument("--workspace-box", nargs=6, type=float, metavar=("X0", "Y0", "Z0", "X1", "Y1", "Z1"),
+                        help="point-cloud crop box (m)")
+    parser.add_argument("--steps", type=int, help="training steps")
+    parser.add_argument("--batch-size", type=int, help="training batch size")
+    parser.add_argument("--down-dims", help="U-Net channels per stage, e.g. [64,128,256]")
+    parser.add_argument("--prediction-type", choices=PREDICTION_TYPES, help="what the experts' U-Nets predict: the "
+                        "noise (epsilon) or the clean action chunk (sample)")
+    parser.add_argument("--save-freq", type=int, help="checkpoint every N steps (default: at the end)")
+    parser.add_argument("--num-workers", type=int, help="data-loader processes (0: read in the training process)")
+    parser.add_argument("--eval-episodes", type=int, help="evaluation episodes")
+    parser.add_argument("--noise-scheduler", choices=NOISE_SCHEDULERS, help="sampler stored in the checkpoint")
+    parser.add_argument("--inference-steps", type=int, help="reverse steps (network evaluations) per chunk, stored "
+                        "in the checkpoint")
     parser.add_argument("--workdir", type=Path, default=Path("runs/quickstart"), help="where data, checkpoints and "
                         "evaluation results go")
-    parser.add_argument("--seed", type=int, default=0, help="seed of demos and training")
+    parser.add_argument("--seed", type=int, help="seed of demos and training (evaluation: seed + 10000)")
     parser.add_argument("--force-eval", action="store_true", help="re-run the evaluation even if results exist")
     args = parser.parse_args(argv)
-    if args.difficulty is None:
-        args.difficulty = MAIN_JOB_DIFFICULTY if args.task.removeprefix("gym_bimanual/") == "LiftTray-v0" else "easy"
+    for name in ("train.json", "eval.json"):
+        if not (args.config_dir / name).exists():
+            parser.error(f"--config-dir {args.config_dir} has no {name} (the repository's configs/main_job has both)")
     return args
+
+
+class MainJob:
+    """The main job's settings: the config files with the command line's overrides applied
+    (`MainJob(parse_args([]))`: the defaults)."""
+
+    def __init__(self, args: argparse.Namespace):
+        self.args, self.workdir = args, args.workdir
+        self.train = json.loads((args.config_dir / "train.json").read_text())
+        self.eval = json.loads((args.config_dir / "eval.json").read_text())
+        env, policy = self.eval["env"], self.train["policy"]
+        self.task = args.task or env["task"]
+        # the config's difficulty is its task's; another task starts from its easy preset
+        self.difficulty = args.difficulty or (_json(env.get("difficulty", "easy")) if self.task == env["task"] else "easy")
+        self.policy_modalities = ["state"] if args.modalities == ["state"] else args.modalities or policy["modalities"]
+        self.modalities = [m for m in self.policy_modalities if m != "state"]
+        self.num_points = args.num_points or env.get("num_points")
+        self.workspace_box = (
+            [args.workspace_box[:3], args.workspace_box[3:]] if args.workspace_box else env.get("workspace_box")
+        )
+        self.seed = self.train.get("seed", 0) if args.seed is None else args.seed
+        self.steps = args.steps or self.train["steps"]
+
+    def sampler_flags(self) -> list[str]:
+        """`--policy.*` sampler overrides (stored in the checkpoint by training; applied again at evaluation)."""
+        flags = {"--policy.noise_scheduler_type": self.args.noise_scheduler,
+                 "--policy.num_inference_steps": self.args.inference_steps}
+        return [f"{flag}={value}" for flag, value in flags.items() if value is not None]
+
+
+def _json(value) -> str:
+    return value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
 
 
 def run(stage: str, cmd: list[str]) -> None:
@@ -78,81 +107,81 @@ def run(stage: str, cmd: list[str]) -> None:
     print(f"=== {stage} done in {time.monotonic() - start:.0f} s", flush=True)
 
 
-def sensor_modalities(args: argparse.Namespace) -> list[str]:
-    """The recorded sensor modalities (``--modalities`` without ``state``, which is always there)."""
-    return [m for m in args.modalities if m != "state"]
-
-
-def demo_command(args: argparse.Namespace, data: Path, modalities: list[str]) -> list:
-    """The `hemidiff-demos` call of stage 1."""
-    return [
-        BIN / "hemidiff-demos", "--task", args.task, "--episodes", args.episodes, "--root", data,
-        "--difficulty", args.difficulty, "--seed", args.seed, "--num-points", args.num_points,
-        "--workspace-box", *args.workspace_box, "--modalities", *modalities,
+def demo_command(job: MainJob, data: Path) -> list:
+    """The `hemidiff-demos` call of stage 1: the evaluation env's settings, the policy's modalities."""
+    cmd = [
+        BIN / "hemidiff-demos", "--task", job.task, "--episodes", job.args.episodes, "--root", data,
+        "--difficulty", job.difficulty, "--seed", job.seed,
     ]
+    if job.num_points:
+        cmd += ["--num-points", job.num_points]
+    if job.workspace_box:
+        cmd += ["--workspace-box", *job.workspace_box[0], *job.workspace_box[1]]
+    return [*cmd, "--modalities", *job.modalities]
 
 
-def train_command(args: argparse.Namespace, data: Path, train_dir: Path, modalities: list[str]) -> list:
+def train_command(job: MainJob, data: Path, train_dir: Path) -> list:
     """The `lerobot-train` call of stage 2 (a resume when an unfinished run is there)."""
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     if (checkpoint / "train_config.json").exists():
         return [BIN / "lerobot-train", f"--config_path={checkpoint / 'train_config.json'}", "--resume=true"]
+    a = job.args
+    overrides = (("--steps", a.steps), ("--batch_size", a.batch_size), ("--num_workers", a.num_workers),
+                 ("--seed", a.seed), ("--policy.down_dims", a.down_dims), ("--policy.prediction_type", a.prediction_type))
     return [
-        BIN / "lerobot-train", "--policy.type=hemidiff", f"--dataset.repo_id=local/{args.task.lower()}",
-        f"--dataset.root={data}", "--policy.push_to_hub=false", "--policy.device=cpu",
-        f"--policy.down_dims={args.down_dims}", f"--policy.modalities=[{','.join(modalities or ['state'])}]",
-        f"--steps={args.steps}", f"--batch_size={args.batch_size}", f"--save_freq={args.save_freq or args.steps}",
-        "--log_freq=100", f"--num_workers={args.num_workers}", f"--seed={args.seed}", f"--output_dir={train_dir}",
-        "--wandb.enable=false", f"--policy.prediction_type={args.prediction_type}", *sampler_flags(args),
+        BIN / "lerobot-train", f"--config_path={job.args.config_dir / 'train.json'}",
+        f"--dataset.repo_id=local/{job.task.lower()}", f"--dataset.root={data}", f"--output_dir={train_dir}",
+        f"--policy.modalities=[{','.join(job.policy_modalities)}]", f"--save_freq={a.save_freq or job.steps}",
+        *(f"{flag}={value}" for flag, value in overrides if value is not None), *job.sampler_flags(),
     ]
 
 
-def eval_command(args: argparse.Namespace, checkpoint: Path, eval_dir: Path, modalities: list[str]) -> list:
+def eval_command(job: MainJob, checkpoint: Path, eval_dir: Path) -> list:
     """The `lerobot-eval` call of stage 3, with the demonstrations' sensor settings."""
-    box = args.workspace_box
+    a = job.args
     cmd = [
-        BIN / "lerobot-eval", f"--policy.path={checkpoint}", "--env.type=bimanual", f"--env.task={args.task}",
-        f"--env.difficulty={args.difficulty}", f"--env.modalities=[{','.join(modalities)}]",
-        f"--env.num_points={args.num_points}",
-        f"--env.workspace_box=[[{box[0]},{box[1]},{box[2]}],[{box[3]},{box[4]},{box[5]}]]",
-        f"--eval.n_episodes={args.eval_episodes}", "--eval.batch_size=1",
-        f"--output_dir={eval_dir}", "--policy.device=cpu", f"--seed={args.seed + 10_000}",
+        BIN / "lerobot-eval", f"--config_path={job.args.config_dir / 'eval.json'}", f"--policy.path={checkpoint}",
+        "--policy.device=cpu", f"--env.task={job.task}", f"--env.difficulty={job.difficulty}",
+        f"--env.modalities=[{','.join(job.modalities)}]", f"--output_dir={eval_dir}",
     ]
-    return [*cmd, *sampler_flags(args)]
-
-
-def sampler_flags(args: argparse.Namespace) -> list[str]:
-    """The sampler's `--policy.*` flags, the same for training (stored in the checkpoint) and evaluation."""
-    return [f"--policy.noise_scheduler_type={args.noise_scheduler}", f"--policy.num_inference_steps={args.inference_steps}"]
+    if a.num_points:
+        cmd.append(f"--env.num_points={a.num_points}")
+    if a.workspace_box:
+        cmd.append(f"--env.workspace_box={json.dumps(job.workspace_box)}")
+    if a.eval_episodes:
+        cmd.append(f"--eval.n_episodes={a.eval_episodes}")
+    if a.seed is not None:
+        cmd.append(f"--seed={a.seed + EVAL_SEED_OFFSET}")
+    return [*cmd, *job.sampler_flags()]
 
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
+    job = MainJob(args)
     workdir = args.workdir.resolve()
     data, train_dir, eval_dir = workdir / "data", workdir / "train", workdir / "eval"
-    modalities = sensor_modalities(args)
 
-    run("1/3 scripted demonstrations", demo_command(args, data, modalities))
+    run("1/3 scripted demonstrations", demo_command(job, data))
 
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
-    done = train_dir / "checkpoints" / f"{args.steps:06d}" / "pretrained_model" / "model.safetensors"
+    done = train_dir / "checkpoints" / f"{job.steps:06d}" / "pretrained_model" / "model.safetensors"
     if done.exists():
         print(f"\n=== 2/3 training: already done ({checkpoint})")
     else:
-        run("2/3 training HemiDiff (lerobot-train)", train_command(args, data, train_dir, modalities))
+        run("2/3 training HemiDiff (lerobot-train)", train_command(job, data, train_dir))
 
     info_file = eval_dir / "eval_info.json"
     if args.force_eval or not info_file.exists():
         if eval_dir.exists():
             shutil.rmtree(eval_dir)
-        run("3/3 evaluation (lerobot-eval)", eval_command(args, checkpoint, eval_dir, modalities))
+        run("3/3 evaluation (lerobot-eval)", eval_command(job, checkpoint, eval_dir))
 
     info = json.loads(info_file.read_text())
     overall = info.get("overall", info.get("aggregated", {}))
     success = overall.get("pc_success")
     videos = sorted((eval_dir / "videos").rglob("*.mp4")) if (eval_dir / "videos").exists() else []
     print("\n" + "=" * 60)
-    print(f"task {args.task} ({args.difficulty}), {args.eval_episodes} evaluation episodes")
+    print(f"task {job.task} ({job.difficulty}), {overall.get('n_episodes', '?')} evaluation episodes")
     print(f"success rate: {success:.1f}%" if success is not None else f"evaluation summary: {overall}")
     print(f"checkpoint:   {checkpoint}")
     print(f"rollout video: {videos[0] if videos else '(none written)'}")

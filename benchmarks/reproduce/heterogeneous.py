@@ -1,0 +1,83 @@
+"""Heterogeneous data (paper Section IV-D analog): experts trained on different datasets, composed without retraining.
+
+An RGB expert is trained on N demos recorded with RGB only; a tactile expert on N / ratio other demos recorded with
+RGB and tactile (the paired set). `hemidiff-compose` merges the two (the datasets share normalisation statistics,
+`hemidiff-compose --share-stats`, before any training); its router is then trained on the paired set alone
+(`--policy.train_router_only=true`) or replaced by fixed equal weights. Feature Concat is trained on the paired set,
+the only data that has both modalities. Every row is evaluated by lerobot-eval on the protocol's seeds, with success
+and the stage each episode reached.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from . import cells
+
+ROWS = {
+    "rgb_expert": "RGB expert alone (N RGB demos)",
+    "hemidiff_router": "HemiDiff: RGB + tactile experts composed, router trained on the paired demos",
+    "hemidiff_fixed": "HemiDiff: the same experts, fixed equal weights",
+    "feature_concat_paired": "Feature Concat on the paired demos",
+}
+"""Row name -> label, in table order."""
+
+
+def checkpoints(work: Path, protocol: dict, task: str, setting: dict) -> dict[str, tuple[Path, list[str]]]:
+    """Each row's checkpoint and evaluation flags (datasets, stats sharing, trainings and composition, each skipped
+    when done)."""
+    h, hemidiff = protocol["heterogeneous"], protocol["policy_args"]["hemidiff"]
+    difficulty, n, steps = setting["difficulty"], setting["demos"], setting["steps"]
+    paired_n = max(2, n // h["paired_ratio"])
+    tag = f"{task}__{difficulty}_{n}demos"
+    rgb_data = cells.demos(work, protocol, task, difficulty, n, ["rgb"], seed=0, name=f"hetero_rgb__{tag}")
+    paired_data = cells.demos(
+        work, protocol, task, difficulty, paired_n, ["rgb", "tactile"], seed=h["paired_seed"], name=f"hetero_paired__{tag}"
+    )
+    shared = work / "data" / f"hetero_stats_shared__{tag}"
+    if not shared.exists():
+        cells.run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--share-stats", rgb_data, paired_data],
+                  work / "logs" / f"share_stats__{tag}.log")
+        shared.touch()
+
+    def expert(modality: str, data: Path) -> Path:
+        flags = ["--policy.type=hemidiff", *hemidiff, f"--policy.modalities=[{modality}]"]
+        return cells.lerobot_train(work, protocol, work / "train" / f"hetero_{modality}__{tag}_{steps}steps", steps,
+                                   flags, data)[0]
+
+    rgb, tactile = expert("rgb", rgb_data), expert("tactile", paired_data)
+    concat = cells.lerobot_train(
+        work, protocol, work / "train" / f"hetero_concat__{tag}_{steps}steps", steps,
+        ["--policy.type=hemidiff", *hemidiff, "--policy.modalities=[rgb,tactile]", "--policy.feature_concat=true"],
+        paired_data,
+    )[0]
+    def compose(name: str, *router: str) -> Path:
+        out = work / "train" / f"hetero_{name}__{tag}_{steps}steps"
+        if not (out / "model.safetensors").exists():
+            cells.run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--expert", f"rgb={rgb}", "--expert",
+                       f"tactile={tactile}", "--reference-dataset", paired_data, *router, "--out", out],
+                      work / "logs" / f"compose_{name}__{tag}.log")
+        return out
+
+    router = cells.lerobot_train(
+        work, protocol, work / "train" / f"hetero_router__{tag}_{steps}steps", h["router_steps"],
+        [f"--policy.path={compose('composed')}", "--policy.train_router_only=true"], paired_data,
+    )[0]
+    fixed = compose("composed_fixed", "--router-mode", "fixed", "--fixed-weights", "0.5", "0.5")
+    no_guidance = "--policy.coordination_lambda=0"
+    return {
+        "rgb_expert": (rgb, [no_guidance]),
+        "hemidiff_router": (router, []),
+        "hemidiff_fixed": (fixed, []),
+        "feature_concat_paired": (concat, [no_guidance]),
+    }
+
+
+def evaluate_row(work: Path, protocol: dict, task: str, setting: dict, row: str) -> dict:
+    """lerobot-eval of one row on the protocol's seeds, the env observing RGB and tactile."""
+    checkpoint, flags = checkpoints(work, protocol, task, setting)[row]
+    return cells.run_eval(
+        work, protocol, task, checkpoint, setting["difficulty"], protocol["eval"]["episodes"],
+        label=f"hetero_{row}", modalities=("rgb", "tactile"), flags=flags,
+    )
