@@ -12,6 +12,8 @@ from pathlib import Path
 from .methods import METHODS, eval_flags, modalities_of, trained_by
 from .stats import summarize
 
+ROOT = Path(__file__).resolve().parents[2]
+"""The repository (protocol config paths are relative to it)."""
 LEROBOT_TRAIN = (sys.executable, "-m", "lerobot.scripts.lerobot_train")
 LEROBOT_EVAL = (sys.executable, "-m", "lerobot.scripts.lerobot_eval")
 HEMIDIFF_DEMOS = (sys.executable, "-m", "lerobot_hemidiff.cli.demos")
@@ -103,14 +105,22 @@ def demos(
     return root
 
 
+def config_path(protocol: dict, policy_type: str) -> Path:
+    """The protocol's lerobot-train config (`configs/reproduce/<protocol>/<policy type>.json`): policy sizes,
+    batch, loader workers, seed."""
+    return ROOT / protocol["configs"][policy_type]
+
+
 def policy_flags(protocol: dict, name: str, steps: int) -> list[str]:
-    """The protocol's size flags for method `name`'s policy type, then the method's own flags. LeRobot's own
-    policies get `input_features` = the state, plus the protocol's cameras when the method reads RGB, plus the
+    """The protocol's config for method `name`'s policy type, then the method's own flags. LeRobot's own policies
+    get `input_features` = the state, plus the protocol's cameras when the method reads RGB, plus the
     environment-state copy for the blind baseline (VQ-BeT counts every input feature as one token type)."""
     method, s = METHODS[name], protocol["sensors"]
     modalities = ",".join(modalities_of(name, tuple(s["modalities"])))
-    sized = [a.format(vqvae_steps=max(1, steps // 4)) for a in protocol["policy_args"][method.policy_type]]
-    flags = [f"--policy.type={method.policy_type}", *sized, *(f.format(modalities=modalities) for f in method.flags)]
+    flags = [f"--config_path={config_path(protocol, method.policy_type)}",
+             *(f.format(modalities=modalities) for f in method.flags)]
+    if method.policy_type == "vqbet":
+        flags.append(f"--policy.n_vqvae_training_steps={max(1, steps // 4)}")
     if method.policy_type != "hemidiff":
         features = {"observation.state": {"type": "STATE", "shape": [14]}}
         if "rgb" in modalities_of(name, tuple(s["modalities"])):
@@ -137,9 +147,9 @@ def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict
 def lerobot_train(
     work: Path, protocol: dict, out: Path, steps: int, flags: list[str], data: Path
 ) -> tuple[Path, float | None]:
-    """One lerobot-train run of `steps` steps on the dataset at `data` with the protocol's training settings and
-    `flags` (`--policy.*`, `--dataset.*`), in `out`, resuming a crashed run; its final checkpoint and the seconds
-    spent now (None: done earlier)."""
+    """One lerobot-train run of `steps` steps on the dataset at `data` with `flags` (a `--config_path`, `--policy.*`,
+    `--dataset.*`), in `out`, resuming a crashed run; its final checkpoint and the seconds spent now (None: done
+    earlier)."""
     t = protocol["train"]
     final = out / "checkpoints" / f"{steps:06d}" / "pretrained_model"
     if (final / "model.safetensors").exists():
@@ -154,18 +164,21 @@ def lerobot_train(
             *flags,
             f"--dataset.repo_id=local/{data.name}",
             f"--dataset.root={data}",
-            "--policy.push_to_hub=false",
             f"--policy.device={t['device']}",
             f"--steps={steps}",
-            f"--batch_size={t['batch_size']}",
             f"--save_freq={min(t['save_freq'], steps)}",
             f"--log_freq={min(100, max(1, steps // 2))}",
-            f"--num_workers={t['num_workers']}",
-            f"--seed={t['seed']}",
-            "--wandb.enable=false",
             f"--output_dir={out}",
         ]
     return final, round(run(cmd, work / "logs" / f"train_{out.name}.log"), 1)
+
+
+def training_fields(protocol: dict, policy_type: str) -> list[str]:
+    """The training fields (not the policy) of the protocol's config for `policy_type` as flags: for runs that take
+    their policy from `--policy.path` instead of a config file."""
+    config = json.loads(config_path(protocol, policy_type).read_text())
+    return [f"--{k}={json.dumps(v) if isinstance(v, (dict, list, bool)) else v}" for k, v in config.items()
+            if k not in ("policy", "wandb")] + ["--wandb.enable=false"]
 
 
 def evaluate(

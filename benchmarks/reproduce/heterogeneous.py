@@ -27,7 +27,7 @@ ROWS = {
 def checkpoints(work: Path, protocol: dict, task: str, setting: dict) -> dict[str, tuple[Path, list[str]]]:
     """Each row's checkpoint and evaluation flags (datasets, stats sharing, trainings and composition, each skipped
     when done)."""
-    h, hemidiff = protocol["heterogeneous"], protocol["policy_args"]["hemidiff"]
+    h, hemidiff = protocol["heterogeneous"], [f"--config_path={cells.config_path(protocol, 'hemidiff')}"]
     difficulty, n, steps = setting["difficulty"], setting["demos"], setting["steps"]
     paired_n = max(2, n // h["paired_ratio"])
     tag = f"{task}__{difficulty}_{n}demos"
@@ -42,14 +42,14 @@ def checkpoints(work: Path, protocol: dict, task: str, setting: dict) -> dict[st
         shared.touch()
 
     def expert(modality: str, data: Path) -> Path:
-        flags = ["--policy.type=hemidiff", *hemidiff, f"--policy.modalities=[{modality}]"]
+        flags = [*hemidiff, f"--policy.modalities=[{modality}]"]
         return cells.lerobot_train(work, protocol, work / "train" / f"hetero_{modality}__{tag}_{steps}steps", steps,
                                    flags, data)[0]
 
     rgb, tactile = expert("rgb", rgb_data), expert("tactile", paired_data)
     concat = cells.lerobot_train(
         work, protocol, work / "train" / f"hetero_concat__{tag}_{steps}steps", steps,
-        ["--policy.type=hemidiff", *hemidiff, "--policy.modalities=[rgb,tactile]", "--policy.feature_concat=true"],
+        [*hemidiff, "--policy.modalities=[rgb,tactile]", "--policy.feature_concat=true"],
         paired_data,
     )[0]
     def compose(name: str, *router: str) -> Path:
@@ -62,7 +62,8 @@ def checkpoints(work: Path, protocol: dict, task: str, setting: dict) -> dict[st
 
     router = cells.lerobot_train(
         work, protocol, work / "train" / f"hetero_router__{tag}_{steps}steps", h["router_steps"],
-        [f"--policy.path={compose('composed')}", "--policy.train_router_only=true"], paired_data,
+        [f"--policy.path={compose('composed')}", "--policy.train_router_only=true",
+         *cells.training_fields(protocol, "hemidiff")], paired_data,
     )[0]
     fixed = compose("composed_fixed", "--router-mode", "fixed", "--fixed-weights", "0.5", "0.5")
     no_guidance = "--policy.coordination_lambda=0"
