@@ -240,7 +240,12 @@ def test_through_the_env_perturbations_are_reproducible_by_seed():
 
 
 def test_each_perturbation_class_carries_its_behaviour():
-    from gym_bimanual.perturbations import KINDS, DropModality, Perturbation, TactileFailure
+    from gym_bimanual.perturbations import (
+        KINDS,
+        DropModality,
+        Perturbation,
+        TactileFailure,
+    )
 
     assert all(issubclass(kind, Perturbation) for kind in KINDS.values())
     obs = fake_obs()

@@ -150,7 +150,7 @@ def test_coordination_without_min_max_actions_names_the_setting_to_change(caplog
         tiny_config(normalization_mapping=mapping(STATE="MEAN_STD"), coordination_mode="proprio")
     tiny_config(normalization_mapping=mapping(ACTION="MEAN_STD"), coordination_lambda=0.0)  # unguided: any
     tiny_config(normalization_mapping=mapping(STATE="MEAN_STD"), coordination_mode="time")
-    with caplog.at_level(logging.ERROR), pytest.raises(Exception):  # through the CLI parser: logged, then draccus'
+    with caplog.at_level(logging.ERROR), pytest.raises(draccus.utils.ParsingError):  # CLI: logged, then draccus'
         draccus.parse(
             HemiDiffConfig,
             args=['--normalization_mapping={"VISUAL": "MEAN_STD", "STATE": "MIN_MAX", "ACTION": "IDENTITY"}'],
