@@ -30,10 +30,6 @@ import re
 import time
 from pathlib import Path
 
-os.environ.setdefault("MUJOCO_GL", "egl")
-os.environ.setdefault("HF_HUB_OFFLINE", "1")
-os.environ.setdefault("WANDB_MODE", "disabled")
-
 from benchmarks import runner, schema
 from lerobot_hemidiff.cli import quickstart
 

@@ -52,15 +52,11 @@ def test_results_are_in_the_shared_schema_with_provenance(suite):
 
 
 GIT_WRITE = re.compile(r"[\"']git[\"']\s*,\s*[\"'](commit|add|push|tag|reset|checkout|stash|rm|mv)[\"']")
-PENDING = {"reproduce.py": "its --commit option commits results; to be removed with its move to the shared schema"}
 
 
-@pytest.mark.parametrize("script", [
-    pytest.param(p.relative_to(ROOT / "benchmarks").as_posix(), marks=pytest.mark.xfail(
-        strict=True, reason=PENDING[p.name])) if p.name in PENDING else p.relative_to(ROOT / "benchmarks").as_posix()
-    for p in sorted((ROOT / "benchmarks").rglob("*.py"))])
+@pytest.mark.parametrize("script", sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "benchmarks").rglob("*.py")))
 def test_benchmarks_never_write_to_git(script):
-    assert not GIT_WRITE.search((ROOT / "benchmarks" / script).read_text())
+    assert not GIT_WRITE.search((ROOT / script).read_text())
 
 
 def test_cells_render_missing_values_as_a_dash():
