@@ -33,7 +33,7 @@ def test_demos_training_and_evaluation_share_the_sensor_settings(tmp_path):
     box = demos[demos.index("--workspace-box") + 1 : demos.index("--workspace-box") + 7]
     assert [float(v) for v in box] == [-0.4, -0.3, 0.01, 0.4, 0.3, 0.5]
     assert demos[demos.index("--modalities") + 1 :] == ["pointcloud", "tactile"]
-    assert value(train, "--policy.modalities") == "[pointcloud,tactile]"
+    assert json.loads(value(train, "--policy.modalities")) == ["pointcloud", "tactile"]
     assert value(train, "--dataset.root") == str(tmp_path / "data")
     assert value(evaluation, "--env.num_points") == "64"
     assert json.loads(value(evaluation, "--env.workspace_box")) == [[-0.4, -0.3, 0.01], [0.4, 0.3, 0.5]]
@@ -45,7 +45,7 @@ def test_default_crop_drops_the_table_top_and_state_only_runs_train_a_state_expe
     demos, _, _ = commands(tmp_path)
     assert float(demos[demos.index("--workspace-box") + 3]) > 0  # z minimum above the table top
     _, train, evaluation = commands(tmp_path, "--modalities", "state")
-    assert value(train, "--policy.modalities") == "[state]"
+    assert json.loads(value(train, "--policy.modalities")) == ["state"]
     assert value(evaluation, "--env.modalities") == "[]"
 
 
@@ -71,7 +71,8 @@ def test_the_stages_run_from_the_config_files_and_record_demos_with_the_evaluati
     assert float(box[2]) > 0  # the crop starts above the table top
     modalities = TRAIN_CONFIG["policy"]["modalities"]
     assert demos[demos.index("--modalities") + 1 :] == modalities
-    assert value(evaluation, "--env.modalities") == value(train, "--policy.modalities") == f"[{','.join(modalities)}]"
+    assert value(evaluation, "--env.modalities") == f"[{','.join(modalities)}]"
+    assert json.loads(value(train, "--policy.modalities")) == modalities
     # nothing the config files hold is repeated on the command line unless asked
     assert not any(c.startswith(("--steps=", "--batch_size=", "--policy.down_dims=", "--eval.n_episodes=")) for c in train + evaluation)
 

@@ -46,7 +46,7 @@ def test_single_experts_and_ablations_evaluate_the_hemidiff_checkpoint():
     assert modalities_of("expert_rgb", sensors) == ("rgb",) and modalities_of("hemidiff", sensors) == sensors
     assert modalities_of("diffusion_blind", sensors) == ()
     assert eval_flags("expert_rgb", sensors) == [
-        "--policy.disabled_modalities=[pointcloud,tactile]",
+        '--policy.disabled_modalities=["pointcloud", "tactile"]',
         "--policy.coordination_lambda=0",
     ]
     assert eval_flags("no_router", sensors) == ["--policy.router_mode=uniform"] and eval_flags("hemidiff", sensors) == []

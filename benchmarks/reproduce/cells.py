@@ -116,7 +116,7 @@ def policy_flags(protocol: dict, name: str, steps: int) -> list[str]:
     get `input_features` = the state, plus the protocol's cameras when the method reads RGB, plus the
     environment-state copy for the blind baseline (VQ-BeT counts every input feature as one token type)."""
     method, s = METHODS[name], protocol["sensors"]
-    modalities = ",".join(modalities_of(name, tuple(s["modalities"])))
+    modalities = json.dumps(list(modalities_of(name, tuple(s["modalities"]))))
     flags = [f"--config_path={config_path(protocol, method.policy_type)}",
              *(f.format(modalities=modalities) for f in method.flags)]
     if method.policy_type == "vqbet":

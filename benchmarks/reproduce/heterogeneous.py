@@ -42,14 +42,14 @@ def checkpoints(work: Path, protocol: dict, task: str, setting: dict) -> dict[st
         shared.touch()
 
     def expert(modality: str, data: Path) -> Path:
-        flags = [*hemidiff, f"--policy.modalities=[{modality}]"]
+        flags = [*hemidiff, f'--policy.modalities=["{modality}"]']
         return cells.lerobot_train(work, protocol, work / "train" / f"hetero_{modality}__{tag}_{steps}steps", steps,
                                    flags, data)[0]
 
     rgb, tactile = expert("rgb", rgb_data), expert("tactile", paired_data)
     concat = cells.lerobot_train(
         work, protocol, work / "train" / f"hetero_concat__{tag}_{steps}steps", steps,
-        [*hemidiff, "--policy.modalities=[rgb,tactile]", "--policy.feature_concat=true"],
+        [*hemidiff, '--policy.modalities=["rgb","tactile"]', "--policy.feature_concat=true"],
         paired_data,
     )[0]
     def compose(name: str, *router: str) -> Path:

@@ -10,6 +10,7 @@ evaluation gives those rows on the same experts, and their comparison with HemiD
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 SENSORS = ("rgb", "pointcloud", "semantic", "tactile")
@@ -25,14 +26,16 @@ class Method:
     label: str
     policy_type: str
     flags: tuple[str, ...] = ()
-    """Training flags (`--policy.*`); for a HemiDiff method `{modalities}` stands for the protocol's sensors."""
+    """Training flags (`--policy.*`); for a HemiDiff method `{modalities}` stands for the protocol's sensors (a JSON
+    list: lerobot-train with `--config_path` reads list fields only as JSON)."""
     modalities: tuple[str, ...] | None = None
     """Sensor modalities the policy reads (the evaluation env observes exactly these, plus what a perturbation
     needs); None: the protocol's sensors."""
     evaluates: str | None = None
     """Name of the method whose checkpoint this row evaluates (None: it trains its own)."""
     eval_flags: tuple[str, ...] = ()
-    """`--policy.*` overrides at evaluation; `{others}` stands for the protocol's sensors other than `modalities`."""
+    """`--policy.*` overrides at evaluation; `{others}` stands for the protocol's sensors other than `modalities` (a
+    JSON list, as lerobot-eval reads list overrides of a `--policy.path`)."""
     environment_state: bool = False
     """The policy reads `observation.environment_state` (a copy of the robot state): LeRobot diffusion on the state."""
 
@@ -43,7 +46,7 @@ def _single_expert(m: str) -> Method:
         "hemidiff",
         modalities=(m,),
         evaluates="hemidiff",
-        eval_flags=("--policy.disabled_modalities=[{others}]", "--policy.coordination_lambda=0"),
+        eval_flags=("--policy.disabled_modalities={others}", "--policy.coordination_lambda=0"),
     )
 
 
@@ -54,9 +57,9 @@ METHODS: dict[str, Method] = {
     "vqbet": Method("VQ-BeT (LeRobot, RGB)", "vqbet", modalities=("rgb",)),
     **{f"expert_{m}": _single_expert(m) for m in SENSORS},
     "feature_concat": Method(
-        "Feature Concat", "hemidiff", ("--policy.modalities=[{modalities}]", "--policy.feature_concat=true")
+        "Feature Concat", "hemidiff", ("--policy.modalities={modalities}", "--policy.feature_concat=true")
     ),
-    "hemidiff": Method("HemiDiff (full)", "hemidiff", ("--policy.modalities=[{modalities}]",)),
+    "hemidiff": Method("HemiDiff (full)", "hemidiff", ("--policy.modalities={modalities}",)),
     "no_router": Method(
         "w/o asymmetric router (uniform weights)", "hemidiff", evaluates="hemidiff",
         eval_flags=("--policy.router_mode=uniform",),
@@ -86,5 +89,5 @@ def modalities_of(name: str, sensors: tuple[str, ...]) -> tuple[str, ...]:
 
 def eval_flags(name: str, sensors: tuple[str, ...]) -> list[str]:
     """Method `name`'s evaluation-time `--policy.*` overrides under a protocol whose sensors are `sensors`."""
-    others = ",".join(m for m in sensors if m not in modalities_of(name, sensors))
+    others = json.dumps([m for m in sensors if m not in modalities_of(name, sensors)])
     return [f.format(others=others) for f in METHODS[name].eval_flags]

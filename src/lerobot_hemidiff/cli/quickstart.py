@@ -131,7 +131,7 @@ def train_command(job: MainJob, data: Path, train_dir: Path) -> list:
     return [
         BIN / "lerobot-train", f"--config_path={job.args.config_dir / 'train.json'}",
         f"--dataset.repo_id=local/{job.task.lower()}", f"--dataset.root={data}", f"--output_dir={train_dir}",
-        f"--policy.modalities=[{','.join(job.policy_modalities)}]", f"--save_freq={a.save_freq or job.steps}",
+        f"--policy.modalities={json.dumps(job.policy_modalities)}", f"--save_freq={a.save_freq or job.steps}",
         *(f"{flag}={value}" for flag, value in overrides if value is not None), *job.sampler_flags(),
     ]
 
