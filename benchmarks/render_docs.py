@@ -29,9 +29,9 @@ from benchmarks.provenance import ROOT
 DOCUMENTS = ("README.md", "docs/*.md", "benchmarks/README.md")
 SUITES = {suite: suite for suite in ("scripted_success", "env_speed", "data_loading", "training_speed", "latency",
                                      "few_step_sampling", "coordination", "dino_features")} | {
-    "quickstart": "quickstart_record"}
+    "quickstart": "quickstart_record", "reproduce/cpu": "reproduce"}
 """The suites on the shared schema, in index order: results folder (benchmarks/results/<suite>/) -> the module that
-writes it (benchmarks/<module>.py)."""
+writes it (benchmarks/<module>.py or the package benchmarks/<module>/)."""
 BLOCK = re.compile(r"(<!-- results:(?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- /results -->)", re.DOTALL)
 
 
@@ -41,7 +41,7 @@ def documents() -> list[Path]:
 
 def section_block(spec: str, results: Path) -> str:
     where, _, options = spec.partition(" ")
-    suite, _, name = where.partition("/")
+    suite, _, name = where.rpartition("/")
     columns, last = None, None
     for option in options.split():
         key, _, value = option.partition("=")
@@ -62,7 +62,11 @@ def section_block(spec: str, results: Path) -> str:
 
 
 def docstring(module: str) -> str:
-    return ast.get_docstring(ast.parse((ROOT / "benchmarks" / f"{module}.py").read_text())) or ""
+    """The docstring of `benchmarks/<module>.py`, or of `benchmarks/<module>/__main__.py` for a package."""
+    path = ROOT / "benchmarks" / f"{module}.py"
+    if not path.exists():
+        path = ROOT / "benchmarks" / module / "__main__.py"
+    return ast.get_docstring(ast.parse(path.read_text())) or ""
 
 
 def documented_command(module: str) -> str:

@@ -29,7 +29,7 @@ def test_every_shared_suite_has_a_generated_table_somewhere():
 
 def test_a_changed_result_makes_the_documents_stale(tmp_path):
     results = tmp_path / "results"
-    shutil.copytree(schema.RESULTS, results, ignore=shutil.ignore_patterns("reproduce"))
+    shutil.copytree(schema.RESULTS, results)
     assert render_docs.stale(results) == []
     path = results / "scripted_success" / "results.json"
     res = json.loads(path.read_text())

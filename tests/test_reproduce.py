@@ -12,6 +12,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
+from benchmarks import schema
 from benchmarks.reproduce import budget
 from benchmarks.reproduce.methods import eval_flags, modalities_of, trained_by
 from benchmarks.reproduce.report import markdown, paired, targets
@@ -156,7 +157,7 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert (tmp_path / "gpu_card.txt").exists() and (tmp_path / "run.log").exists()
     (tmp_path / "reproduce_micro").rename(out)
-    results = json.loads((out / "results.json").read_text())
+    results = json.loads((out / "ledger.json").read_text())
     task = "LiftTray-v0"
     for method in ("diffusion", "hemidiff"):
         c = results["cells"][method][task]
@@ -186,7 +187,7 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert list(hetero) == ["rgb_expert", "hemidiff_router", "hemidiff_fixed", "feature_concat_paired"]
     for row in hetero.values():
         assert row["n"] == 1 and row["env_modalities"] == ["rgb", "tactile"] and len(row["stage_per_episode"]) == 1
-    report = (out / "report.md").read_text()
+    report = (out / "claims.md").read_text()
     assert "## Heterogeneous data on LiftTray-v0" in report and "| HemiDiff: the same experts, fixed equal weights |" in report
     assert (
         "| DP (LeRobot diffusion, RGB) | 0% [0, 79] (n=1) |" in report
@@ -194,6 +195,9 @@ def test_micro_end_to_end_and_resume(tmp_path):
     )
     assert report.count("| HemiDiff (full) |") == 2  # success table and robustness table
     assert "## Targets" in report
+    shared = schema.load(out)  # the shared-schema summary beside the ledger
+    assert shared["suite"] == "reproduce/micro" and [s["name"] for s in shared["sections"]] == ["success"]
+    assert shared["sections"][0]["provenance"]["git_commit"] and (out / "report.md").exists()
     for png in ("success.png", "robustness.png", "router_weights.png"):
         assert (out / png).stat().st_size > 1000
 
@@ -203,16 +207,16 @@ def test_micro_end_to_end_and_resume(tmp_path):
     rerun = _run(work, out)
     # 4 nominal + 2 robustness evaluations, 4 heterogeneous rows, 2 diagnostics
     assert rerun.count("done, skipped") == 12 and "reproduce: report regenerated" in rerun
-    assert json.loads((out / "results.json").read_text())["cells"] == results["cells"]
+    assert json.loads((out / "ledger.json").read_text())["cells"] == results["cells"]
     del results["robustness"]["hemidiff"][task]["modality_dropped"]
-    (out / "results.json").write_text(json.dumps(results))
+    (out / "ledger.json").write_text(json.dumps(results))
     log = _run(work, out)
     assert (
         "hemidiff / LiftTray-v0 done, skipped" in log and "reproduce: hemidiff / LiftTray-v0 / modality_dropped" in log
     )
     assert log.count("done, skipped") == 11  # the other cells
     assert [p.stat().st_mtime for p in trained] == stamps
-    assert json.loads((out / "results.json").read_text())["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
+    assert json.loads((out / "ledger.json").read_text())["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
 
     # Calibration reuses the blind and RGB diffusion checkpoints of the same setting (two evaluations); the chosen
     # setting then feeds the main run, whose cells (same setting) stay done.
@@ -227,5 +231,10 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert cal["chosen"][task]["in_target"] is (blind_ok and 0.2 <= run["diffusion"]["success_rate"] <= 0.7)
     assert "| LiftTray-v0 | easy | 2 | 2 |" in (out / "calibration.md").read_text()
     assert [p.stat().st_mtime for p in trained] == stamps
+    assert {s["name"] for s in schema.load(out)["sections"]} == {"success", "calibration"}
     assert _run(work, out).count("done, skipped") == 12
-    assert json.loads((out / "results.json").read_text())["settings"][task]["source"] == "calibration"
+    claims = (out / "claims.md").read_text()
+    (out / "claims.md").unlink()
+    _run(work, out, "--report-only")  # rebuilt from the files alone
+    assert (out / "claims.md").read_text() == claims
+    assert json.loads((out / "ledger.json").read_text())["settings"][task]["source"] == "calibration"

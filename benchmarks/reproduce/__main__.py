@@ -3,13 +3,15 @@
     .venv/bin/python -m benchmarks.reproduce --protocol cpu --budget        # project the wall time first
     .venv/bin/python -m benchmarks.reproduce --protocol cpu --calibrate     # choose difficulty/demos/steps per task
     .venv/bin/python -m benchmarks.reproduce --protocol cpu [--tasks LiftTray-v0] [--methods diffusion hemidiff]
+    .venv/bin/python -m benchmarks.reproduce --protocol cpu --report-only  # rebuild the reports from the files
     .venv/bin/python -m benchmarks.reproduce --micro --workdir /tmp/w --results /tmp/r   # test-sized run
 
 Every (method, task) cell trains with `lerobot-train --policy.type=...` on the same `hemidiff-demos` dataset and is
 evaluated with `lerobot-eval --env.type=bimanual` on fixed seeds; robustness cells are eval-only reruns of the same
-checkpoint with `--env.perturbations=...`. Resumable: a cell in results.json is never redone, a crashed training run
-resumes from its last checkpoint. Writes results.json, report.md (generated from the JSON) and PNG plots under
-benchmarks/results/reproduce/<protocol>/ after every cell (commit that folder yourself).
+checkpoint with `--env.perturbations=...`. Resumable: a cell in ledger.json is never redone, a crashed training run
+resumes from its last checkpoint. Writes, under benchmarks/results/reproduce/<protocol>/ after every cell (commit that
+folder yourself): ledger.json (every cell), claims.md (the full report, generated from it), PNG plots, and the
+shared-schema results.json / report.md (benchmarks.reproduce.summary).
 """
 
 from __future__ import annotations
@@ -19,11 +21,13 @@ import json
 import os
 import platform
 import shutil
+import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from . import budget, cells, heterogeneous
+from .. import provenance
+from . import budget, cells, heterogeneous, summary
 from .diagnostics import rollout_diagnostics
 from .methods import METHODS, trained_by
 
@@ -44,6 +48,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--tasks", nargs="+", help="subset of the protocol's tasks")
     parser.add_argument("--methods", nargs="+", choices=list(METHODS), help="subset of the protocol's methods")
     parser.add_argument("--calibrate", action="store_true", help="run the diffusion calibration grid and exit")
+    parser.add_argument(
+        "--report-only", action="store_true", help="rebuild every report and plot from the results files, run nothing"
+    )
     parser.add_argument(
         "--jobs", type=int, default=1, help="trainings and evaluations run at once (a GPU protocol: several on one card)"
     )
@@ -67,7 +74,7 @@ def setting_key(setting: dict) -> str:
     return f"{setting['difficulty']}_{setting['demos']}demos_{setting['steps']}steps"
 
 
-def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path) -> None:
+def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path, invocation: provenance.Run) -> None:
     """Per task, try the calibration grid in order until a setting is one where perception matters: the blind
     baseline (LeRobot diffusion on the state only) at most `blind_max` and LeRobot diffusion with RGB within
     `target`. Every run is saved as it finishes."""
@@ -81,14 +88,17 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
     low, high = c["target"]
 
     def save(message: str) -> None:
+        cal["provenance"] = invocation.finish()
         path.write_text(json.dumps(cal, indent=2))
         (out / "calibration.md").write_text(calibration_markdown(cal))
+        summary.write(out, name, summary.calibration_section(cal))
         print(f"reproduce: calibration {message}", flush=True)
 
     def in_target(run: dict) -> bool:
         blind, rgb = (run[m]["success_rate"] for m in CALIBRATION_METHODS)
         return blind <= c["blind_max"] and low <= rgb <= high
 
+    save("started")
     for task in tasks:
         runs = cal["runs"].setdefault(task, {})
         for setting in c["grid"]:
@@ -100,7 +110,7 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
                     result = cells.evaluate(
                         work, protocol, method, task, checkpoint, setting["difficulty"], c["eval_episodes"]
                     )
-                    run[method] = {**result, "train_seconds": seconds}
+                    run[method] = {**result, "train_seconds": seconds, "git_commit": invocation.commit}
                     save(f"{task} {key} {method}")
             if in_target(run):
                 cal["chosen"][task] = {"key": key, **setting, "in_target": True}
@@ -121,7 +131,9 @@ def machine(protocol: dict) -> str:
     return f"{platform.node()} ({platform.machine()}, {os.cpu_count()} CPUs, device {protocol['train']['device']})"
 
 
-def project_budget(work: Path, protocol: dict, name: str, tasks: list[str], methods: list[str], out: Path) -> None:
+def project_budget(
+    work: Path, protocol: dict, name: str, tasks: list[str], methods: list[str], out: Path, run: provenance.Run
+) -> None:
     """Probe the rates of every policy the protocol trains on each task (runs under `work`, removed afterwards),
     then write budget.json and budget.md with the projected wall time."""
     before = budget.load()
@@ -133,15 +145,18 @@ def project_budget(work: Path, protocol: dict, name: str, tasks: list[str], meth
         "load": [before, budget.load()],
         "rates": rates,
         "rows": budget.project(protocol, rates, methods, CALIBRATION_METHODS),
+        "provenance": run.finish(),
     }
     (out / "budget.json").write_text(json.dumps(result, indent=2))
     (out / "budget.md").write_text(budget.markdown(result))
+    summary.write(out, name, summary.budget_section(result))
     shutil.rmtree(work, ignore_errors=True)
     print(budget.markdown(result))
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args, run = parse_args(argv), provenance.start("reproduce", argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
     protocol_path = PROTOCOLS / f"{args.protocol}.json" if "/" not in args.protocol else Path(args.protocol)
     protocol, name = json.loads(protocol_path.read_text()), protocol_path.stem
@@ -150,13 +165,21 @@ def main(argv: list[str] | None = None) -> None:
     work = (args.workdir or Path("runs/reproduce") / name).resolve()
     out = args.results or BENCHMARKS / "results" / "reproduce" / name
     out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:
+        if (out / "calibration.json").exists():
+            (out / "calibration.md").write_text(calibration_markdown(json.loads((out / "calibration.json").read_text())))
+        if (out / "ledger.json").exists():
+            ledger = json.loads((out / "ledger.json").read_text())
+            (out / "claims.md").write_text(markdown(ledger))
+            write_plots(ledger, out)
+        return summary.rebuild(out, name)
     if args.calibrate:
-        return calibrate(work, protocol, name, tasks, out)
+        return calibrate(work, protocol, name, tasks, out, run)
     if args.budget:
-        return project_budget(work / "budget", protocol, name, tasks, methods, out)
+        return project_budget(work / "budget", protocol, name, tasks, methods, out, run)
 
     chosen = load_json(out / "calibration.json", {"chosen": {}})["chosen"]
-    path = out / "results.json"
+    path = out / "ledger.json"
     results = load_json(path, {"cells": {}, "robustness": {}, "diagnostics": {}})
     results.update(
         protocol=name,
@@ -181,8 +204,10 @@ def main(argv: list[str] | None = None) -> None:
 
     def save(message: str) -> None:
         with lock:
+            results["provenance"] = run.finish()
             path.write_text(json.dumps(results, indent=2))
-            (out / "report.md").write_text(markdown(results))
+            (out / "claims.md").write_text(markdown(results))
+            summary.write(out, name, summary.success_section(results))
             write_plots(results, out)
             print(f"reproduce: {message}", flush=True)
 

@@ -153,6 +153,8 @@ def markdown(results: dict) -> str:
                     + " |"
                 )
     for task, rows in results.get("heterogeneous", {}).items():
+        if not rows:  # its rows are still running
+            continue
         top = max(max(r["stage_per_episode"], default=0) for r in rows.values())
         out += [
             "",
