@@ -158,6 +158,8 @@ def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     args, run = parse_args(argv), provenance.start("reproduce", argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if args.jobs > 1:  # runs at once share the cores; more threads than cores each slows every one of them
+        os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.jobs)))
     protocol_path = PROTOCOLS / f"{args.protocol}.json" if "/" not in args.protocol else Path(args.protocol)
     protocol, name = json.loads(protocol_path.read_text()), protocol_path.stem
     tasks = [t for t in protocol["tasks"] if not args.tasks or t in args.tasks]
