@@ -9,7 +9,6 @@ robustness reruns.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import time
@@ -46,8 +45,7 @@ def probe(work: Path, protocol: dict, task: str, trained: list[str]) -> dict:
         log = work / "logs" / f"train_{checkpoint.parent.parent.parent.name}.log"
         rates["train"][method] = training_rate(log, time.monotonic() - start, PROBE_STEPS)
         result = cells.evaluate(work, probe_protocol, method, task, checkpoint, setting["difficulty"], PROBE_EPISODES)
-        info_dir = next((work / "eval").glob(f"{method}__{task}__*"))
-        episode = json.loads((info_dir / "eval_info.json").read_text())["overall"]["eval_ep_s"]
+        episode = result["episode_seconds"]
         rates["eval"][method] = {
             "episode_s": round(episode, 2),
             "startup_s": round(max(0.0, result["eval_seconds"] - PROBE_EPISODES * episode), 1),

@@ -260,6 +260,7 @@ def run_eval(
         "stage_per_episode": [stage_reached(r, stages) for r in max_rewards],
         "seeds": [e["seed"] + i for i in range(episodes)],
         "eval_seconds": round(seconds, 1),
+        "episode_seconds": round(info["overall"]["eval_ep_s"], 2),
         "env_modalities": observed,
     }
 
