@@ -12,7 +12,7 @@ Each stage writes its section (``fk``, ``synthetic``, ``policy``) of ``benchmark
 (``results.json``, ``report.md``). The ``policy`` stage records scripted demos with
 ``hemidiff-demos``, trains one HemiDiff per task with ``lerobot-train --policy.type=hemidiff`` (skipped when the
 checkpoint exists), then evaluates the same checkpoint for every ``coordination_lambda`` through LeRobot's own
-evaluation rollout on ``--env.type=bimanual`` (``benchmarks.rollout``), recording success, the mean executed
+evaluation rollout on ``--env.type=bimanual`` (``lerobot_hemidiff.rollout``), recording success, the mean executed
 relative TCP pose error against the demonstrations' time-indexed reference (from their ``observation.state``, window
 5), and the time per action chunk (the policy's own ``last_info["chunk_seconds"]``; the extra cost of guidance is the
 difference to lambda = 0). Each evaluation episode seeds torch
@@ -32,8 +32,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from benchmarks import provenance, rollout, runner, schema, synthetic_guidance
+from benchmarks import provenance, runner, schema, synthetic_guidance
 from benchmarks.synthetic_guidance import kinematics as _kinematics
+from lerobot_hemidiff import rollout
 from lerobot_hemidiff.cli import quickstart
 from lerobot_hemidiff.coordination import (
     CoordinationGuidance,

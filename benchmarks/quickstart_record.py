@@ -34,8 +34,8 @@ REWARD_MEANING = (
 
 
 def stage_seconds(log: str) -> dict[str, int]:
-    names = {"1/3": "demos", "2/3": "train", "3/3": "eval"}
-    found = re.findall(r"=== (\d/3) .*? done in (\d+) s", log)
+    names = {"1": "demos", "2": "train", "3": "eval"}  # stage k of 3 (earlier runs) or of 4 (k = 4: router trace)
+    found = re.findall(r"=== ([123])/[34] .*? done in (\d+) s", log)
     return {names[n]: int(s) for n, s in found}
 
 

@@ -10,7 +10,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import provenance, rollout, runner, schema
+from benchmarks import provenance, runner, schema
+from lerobot_hemidiff import rollout
 
 
 def test_provenance_records_the_checkout_packages_cpu_and_load():

@@ -1,4 +1,4 @@
-"""`hemidiff-quickstart`: the three stages get the same sensor settings (a policy must see at evaluation what it
+"""`hemidiff-quickstart`: its stages get the same sensor settings (a policy must see at evaluation what it
 was trained on), and an unfinished training run is resumed rather than restarted."""
 
 import json
@@ -100,3 +100,19 @@ def test_a_config_dir_without_its_files_is_refused(tmp_path, capsys):
     with pytest.raises(SystemExit):
         quickstart.parse_args(["--config-dir", str(tmp_path)])
     assert f"--config-dir {tmp_path} has no train.json" in capsys.readouterr().err
+
+
+def test_the_router_trace_episode_runs_on_the_evaluation_env_from_its_first_seed(tmp_path):
+    from lerobot_hemidiff import router_trace
+
+    argv = ["--workdir", str(tmp_path), "--num-points", "64", "--difficulty", "medium"]
+    job = quickstart.MainJob(quickstart.parse_args(argv))
+    _, _, evaluation = commands(tmp_path, *argv[2:])
+    env = job.env_config()
+    assert (env.task, env.difficulty, env.num_points) == (value(evaluation, "--env.task"), "medium", 64)
+    assert env.modalities == TRAIN_CONFIG["policy"]["modalities"] and env.workspace_box == EVAL_CONFIG["env"]["workspace_box"]
+    assert job.eval_seed == EVAL_CONFIG["seed"]
+    assert quickstart.MainJob(quickstart.parse_args([*argv, "--seed", "3"])).eval_seed == 3 + quickstart.EVAL_SEED_OFFSET
+    episode = {"router_weights_mean": {"left": {"pointcloud": 0.625, "tactile": 0.375},
+                                       "right": {"pointcloud": 0.5, "tactile": 0.5}}}
+    assert router_trace.describe(episode) == "left arm: pointcloud 0.62  tactile 0.38\nright arm: pointcloud 0.50  tactile 0.50"

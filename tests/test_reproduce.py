@@ -76,6 +76,12 @@ def test_budget_projects_from_measured_rates(tmp_path):
     assert evals["count"] == len(protocol["methods"]) and evals["seconds"] == 50 * len(protocol["methods"])
     robustness = by_stage["LiftTray-v0: robustness, 50 episodes"]
     assert robustness["count"] == 3 * len(protocol["robustness"]["perturbations"])
+    projection = {"protocol": "cpu", "machine": "test", "load": [], "rows": rows, "jobs": 2, "threads": 1,
+                  "rates": {t: rate() for t in protocol["tasks"]}}
+    total = sum(r["seconds"] for r in rows) / 3600
+    assert f"| **total** | | **{total:.2f}** |" in budget.markdown(projection)
+    assert f"| **wall time with `--jobs 2`** (the runs spread over 2 workers, each at the probed 1-thread rates) | | **{total / 2:.2f}** |" in budget.markdown(projection)
+    assert "wall time with" not in budget.markdown({**projection, "jobs": 1})
 
 
 def _synthetic(rates: dict[str, float], dropped: dict[str, float]) -> dict:
@@ -229,7 +235,8 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert cal["chosen"][task]["key"] == "easy_2demos_2steps"
     blind_ok = run["diffusion_blind"]["success_rate"] <= 0.3
     assert cal["chosen"][task]["in_target"] is (blind_ok and 0.2 <= run["diffusion"]["success_rate"] <= 0.7)
-    assert "| LiftTray-v0 | easy | 2 | 2 |" in (out / "calibration.md").read_text()
+    micro_batch = json.loads((ROOT / "configs" / "reproduce" / "micro" / "diffusion.json").read_text())["batch_size"]
+    assert f"| LiftTray-v0 | easy | 2 | 2 x {micro_batch} |" in (out / "calibration.md").read_text()
     assert [p.stat().st_mtime for p in trained] == stamps
     assert {s["name"] for s in schema.load(out)["sections"]} == {"success", "calibration"}
     assert _run(work, out).count("done, skipped") == 12

@@ -86,6 +86,7 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
         difficulties=protocol.get("difficulties", {}),
     )
     low, high = c["target"]
+    batch = json.loads(cells.config_path(protocol, "diffusion").read_text())["batch_size"]
 
     def save(message: str) -> None:
         cal["provenance"] = invocation.finish()
@@ -103,7 +104,10 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
         runs = cal["runs"].setdefault(task, {})
         for setting in c["grid"]:
             key = setting_key(setting)
-            run = runs.setdefault(key, {"setting": setting})
+            run = runs.setdefault(key, {"setting": setting, "batch_size": batch})
+            if run["batch_size"] != batch:
+                raise ValueError(f"calibration run {task} {key} was trained at batch {run['batch_size']}, the "
+                                 f"protocol's diffusion config now says {batch}: move that run out of {path} first")
             for method in CALIBRATION_METHODS:
                 if method not in run:
                     checkpoint, seconds = cells.train(work, protocol, method, task, setting)
@@ -132,10 +136,11 @@ def machine(protocol: dict) -> str:
 
 
 def project_budget(
-    work: Path, protocol: dict, name: str, tasks: list[str], methods: list[str], out: Path, run: provenance.Run
+    work: Path, protocol: dict, name: str, tasks: list[str], methods: list[str], out: Path, run: provenance.Run,
+    jobs: int,
 ) -> None:
     """Probe the rates of every policy the protocol trains on each task (runs under `work`, removed afterwards),
-    then write budget.json and budget.md with the projected wall time."""
+    then write budget.json and budget.md with the projected wall time, serial and spread over `jobs` workers."""
     before = budget.load()
     trained = list(dict.fromkeys([*CALIBRATION_METHODS, *(trained_by(m) for m in methods)]))
     rates = {task: budget.probe(work, protocol, task, trained) for task in tasks}
@@ -143,6 +148,8 @@ def project_budget(
         "protocol": name,
         "machine": machine(protocol),
         "load": [before, budget.load()],
+        "jobs": jobs,
+        "threads": int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1)),
         "rates": rates,
         "rows": budget.project(protocol, rates, methods, CALIBRATION_METHODS),
         "provenance": run.finish(),
@@ -178,7 +185,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.calibrate:
         return calibrate(work, protocol, name, tasks, out, run)
     if args.budget:
-        return project_budget(work / "budget", protocol, name, tasks, methods, out, run)
+        return project_budget(work / "budget", protocol, name, tasks, methods, out, run, args.jobs)
 
     chosen = load_json(out / "calibration.json", {"chosen": {}})["chosen"]
     path = out / "ledger.json"

@@ -60,17 +60,6 @@ def write_plots(results: dict, out: Path) -> None:
     cases = results.get("diagnostics", {}).get(results["protocol_settings"]["diagnostics"]["router_plot_task"], {})
     cases = {k: v for k, v in cases.items() if v["chunks"]}
     if cases:
-        fig, axes = plt.subplots(len(cases), 2, figsize=(10, 3.2 * len(cases)), sharey=True, squeeze=False)
-        for row, (case, episode) in zip(axes, cases.items(), strict=True):
-            steps = [c["step"] for c in episode["chunks"]]
-            for ax, arm in zip(row, ("left", "right"), strict=True):
-                for i, name in enumerate(episode["expert_names"]):
-                    ax.plot(steps, [c[arm][i] for c in episode["chunks"]], marker=".", label=name)
-                ax.set_title(f"{arm} arm, {case} (seed {episode['seed']}, success: {episode['success']})")
-                ax.set_xlabel("control step (chunk start)")
-            row[0].set_ylabel("router weight")
-        axes[0][1].legend()
-        fig.suptitle(f"HemiDiff router weights per chunk, {next(iter(cases.values()))['task']}")
-        fig.tight_layout()
-        fig.savefig(out / "router_weights.png", dpi=120)
-        plt.close(fig)
+        from lerobot_hemidiff import router_trace
+
+        router_trace.plot(cases, out / "router_weights.png", next(iter(cases.values()))["task"])

@@ -243,7 +243,7 @@ def calibration_markdown(calibration: dict) -> str:
             "`calibration.json`."
         ),
         "",
-        "| task | difficulty | demos | steps | blind [95% CI] | RGB [95% CI] | train s (blind, RGB) | chosen |",
+        "| task | difficulty | demos | steps x batch | blind [95% CI] | RGB [95% CI] | train s (blind, RGB) | chosen |",
         "|---|---|---|---|---|---|---|---|",
     ]
     difficulties = calibration.get("difficulties", {})
@@ -259,7 +259,7 @@ def calibration_markdown(calibration: dict) -> str:
             named = difficulties.get(s["difficulty"], {}).get(task)
             level = s["difficulty"] + (f" `{json.dumps(named)}`" if named else "")
             out.append(
-                f"| {task} | {level} | {s['demos']} | {s['steps']} | {_cell(r.get(blind))} | {_cell(r.get(rgb))} | "
+                f"| {task} | {level} | {s['demos']} | {s['steps']} x {r['batch_size']} | {_cell(r.get(blind))} | {_cell(r.get(rgb))} | "
                 f"{seconds} | {mark} |"
             )
     return "\n".join(out) + "\n"

@@ -33,14 +33,14 @@ def calibration_section(calibration: dict) -> dict:
         for key, run in runs.items():
             s = run["setting"]
             b, r = _rate(run.get(blind)), _rate(run.get(rgb))
-            rows.append({"task": task, **s, "blind": b.get("rate"), "blind_n": b.get("n"),
+            rows.append({"task": task, **s, "batch_size": run["batch_size"], "blind": b.get("rate"), "blind_n": b.get("n"),
                          "rgb": r.get("rate"), "rgb_n": r.get("n"),
                          "chosen": ("yes" if chosen.get("in_target") else "closest") if chosen.get("key") == key else ""})
     low, high = calibration["target"]
     return schema.section(
         "calibration", "Calibration: blind vs camera LeRobot diffusion per task and setting",
         [schema.column("task"), schema.column("difficulty"), schema.column("demos"), schema.column("steps"),
-         schema.column("blind", "blind success %", "{blind:.0f} (n={blind_n})"),
+         schema.column("batch_size", "batch"), schema.column("blind", "blind success %", "{blind:.0f} (n={blind_n})"),
          schema.column("rgb", "RGB success %", "{rgb:.0f} (n={rgb_n})"), schema.column("chosen")],
         rows, provenance=calibration["provenance"],
         description=(f"A setting is chosen when the blind policy scores at most {100 * calibration['blind_max']:.0f}% "
@@ -52,6 +52,9 @@ def calibration_section(calibration: dict) -> dict:
 def budget_section(budget: dict) -> dict:
     rows = [{"stage": r["stage"], "runs": r["count"], "hours": r["seconds"] / 3600} for r in budget["rows"]]
     rows.append({"stage": "total", "runs": None, "hours": sum(r["hours"] for r in rows)})
+    if budget.get("jobs", 1) > 1:
+        rows.append({"stage": f"wall time with --jobs {budget['jobs']}", "runs": None,
+                     "hours": rows[-1]["hours"] / budget["jobs"]})
     return schema.section(
         "budget", "Projected wall time from probed rates",
         [schema.column("stage"), schema.column("runs"), schema.column("hours", fmt="{hours:.2f}")],

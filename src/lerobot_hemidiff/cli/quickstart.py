@@ -3,7 +3,9 @@
 1. scripted demonstrations of a gym_bimanual task -> a local LeRobotDataset (`hemidiff-demos`);
 2. train a HemiDiff on them with LeRobot's own `lerobot-train --config_path=configs/main_job/train.json`;
 3. evaluate the checkpoint in simulation with `lerobot-eval --config_path=configs/main_job/eval.json`, printing the
-   success rate and where the checkpoint and the rollout videos are.
+   success rate and where the checkpoint and the rollout videos are;
+4. run one more episode from the evaluation's first seed, printing each arm's mean router weight per expert and
+   writing the weights per chunk (router_weights.json, and router_weights.png with matplotlib) next to the videos.
 
 The run's settings are the two config files (`--config-dir`); each option below overrides one field of them for
 all three stages (the demos are recorded with the evaluation env's settings and the policy's modalities). Every
@@ -84,6 +86,7 @@ class MainJob:
             [args.workspace_box[:3], args.workspace_box[3:]] if args.workspace_box else env.get("workspace_box")
         )
         self.seed = self.train.get("seed", 0) if args.seed is None else args.seed
+        self.eval_seed = self.eval.get("seed", _lerobot_eval_seed()) if args.seed is None else args.seed + EVAL_SEED_OFFSET
         self.steps = args.steps or self.train["steps"]
 
     def sampler_flags(self) -> list[str]:
@@ -91,6 +94,28 @@ class MainJob:
         flags = {"--policy.noise_scheduler_type": self.args.noise_scheduler,
                  "--policy.num_inference_steps": self.args.inference_steps}
         return [f"{flag}={value}" for flag, value in flags.items() if value is not None]
+
+    def env_config(self):
+        """The evaluation env as lerobot-eval builds it from eval.json and the overrides (for the router trace)."""
+        from lerobot_hemidiff.env_config import BimanualEnvConfig
+
+        fields = {k: v for k, v in self.eval["env"].items() if k != "type"}
+        fields.update(task=self.task, difficulty=json.loads(self.difficulty) if self.difficulty.startswith("{")
+                      else self.difficulty, modalities=self.modalities)
+        if self.num_points:
+            fields["num_points"] = self.num_points
+        if self.workspace_box:
+            fields["workspace_box"] = self.workspace_box
+        return BimanualEnvConfig(**fields)
+
+
+def _lerobot_eval_seed() -> int:
+    """lerobot-eval's `--seed` when its config gives none."""
+    from dataclasses import fields
+
+    from lerobot.configs.eval import EvalPipelineConfig
+
+    return next(f.default for f in fields(EvalPipelineConfig) if f.name == "seed")
 
 
 def _json(value) -> str:
@@ -151,8 +176,29 @@ def eval_command(job: MainJob, checkpoint: Path, eval_dir: Path) -> list:
     if a.eval_episodes:
         cmd.append(f"--eval.n_episodes={a.eval_episodes}")
     if a.seed is not None:
-        cmd.append(f"--seed={a.seed + EVAL_SEED_OFFSET}")
+        cmd.append(f"--seed={job.eval_seed}")
     return [*cmd, *job.sampler_flags()]
+
+
+def router_weights(job: MainJob, checkpoint: Path, out: Path) -> None:
+    """Stage 4: one episode from the evaluation's first seed; prints the mean router weights per arm and writes them
+    per chunk to `out`/router_weights.json (and .png when matplotlib is installed)."""
+    from lerobot_hemidiff import router_trace
+
+    print(f"\n=== 4/4 router weights over one episode (seed {job.eval_seed})", flush=True)
+    overrides = {k.removeprefix("--policy."): v for k, v in (f.split("=", 1) for f in job.sampler_flags())}
+    if "num_inference_steps" in overrides:
+        overrides["num_inference_steps"] = int(overrides["num_inference_steps"])
+    episode = router_trace.trace(job.env_config(), checkpoint, job.eval_seed, **overrides)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "router_weights.json").write_text(json.dumps(episode, indent=1))
+    print(router_trace.describe(episode))
+    try:
+        router_trace.plot({"nominal": episode}, out / "router_weights.png", title=f"{job.task} ({job.difficulty})")
+        print(f"router plot:  {out / 'router_weights.png'}")
+    except ImportError:
+        print(f"router plot:  not drawn (matplotlib is not installed: pip install 'lerobot_policy_hemidiff[bench]'); "
+              f"weights per chunk in {out / 'router_weights.json'}")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -161,25 +207,27 @@ def main(argv: list[str] | None = None) -> None:
     workdir = args.workdir.resolve()
     data, train_dir, eval_dir = workdir / "data", workdir / "train", workdir / "eval"
 
-    run("1/3 scripted demonstrations", demo_command(job, data))
+    run("1/4 scripted demonstrations", demo_command(job, data))
 
     checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
     done = train_dir / "checkpoints" / f"{job.steps:06d}" / "pretrained_model" / "model.safetensors"
     if done.exists():
-        print(f"\n=== 2/3 training: already done ({checkpoint})")
+        print(f"\n=== 2/4 training: already done ({checkpoint})")
     else:
-        run("2/3 training HemiDiff (lerobot-train)", train_command(job, data, train_dir))
+        run("2/4 training HemiDiff (lerobot-train)", train_command(job, data, train_dir))
 
     info_file = eval_dir / "eval_info.json"
     if args.force_eval or not info_file.exists():
         if eval_dir.exists():
             shutil.rmtree(eval_dir)
-        run("3/3 evaluation (lerobot-eval)", eval_command(job, checkpoint, eval_dir))
+        run("3/4 evaluation (lerobot-eval)", eval_command(job, checkpoint, eval_dir))
+
+    videos = sorted((eval_dir / "videos").rglob("*.mp4")) if (eval_dir / "videos").exists() else []
+    router_weights(job, checkpoint, videos[0].parent if videos else eval_dir)
 
     info = json.loads(info_file.read_text())
     overall = info.get("overall", info.get("aggregated", {}))
     success = overall.get("pc_success")
-    videos = sorted((eval_dir / "videos").rglob("*.mp4")) if (eval_dir / "videos").exists() else []
     print("\n" + "=" * 60)
     print(f"task {job.task} ({job.difficulty}), {overall.get('n_episodes', '?')} evaluation episodes")
     print(f"success rate: {success:.1f}%" if success is not None else f"evaluation summary: {overall}")
