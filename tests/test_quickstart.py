@@ -63,8 +63,8 @@ def test_the_stages_run_from_the_config_files_and_record_demos_with_the_evaluati
     assert value(evaluation, "--config_path") == str(CONFIGS / "eval.json")
     env = EVAL_CONFIG["env"]
     assert demos[demos.index("--task") + 1] == env["task"] == value(evaluation, "--env.task")
-    assert json.loads(demos[demos.index("--difficulty") + 1]) == env["difficulty"]
-    assert json.loads(value(evaluation, "--env.difficulty")) == env["difficulty"]
+    assert demos[demos.index("--difficulty") + 1] == quickstart._json(env["difficulty"])
+    assert value(evaluation, "--env.difficulty") == quickstart._json(env["difficulty"])
     assert demos[demos.index("--num-points") + 1] == str(env["num_points"])
     box = demos[demos.index("--workspace-box") + 1 : demos.index("--workspace-box") + 7]
     assert [float(v) for v in box] == [*env["workspace_box"][0], *env["workspace_box"][1]]
