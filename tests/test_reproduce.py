@@ -112,6 +112,7 @@ def test_report_flags_missed_targets():
     assert verdicts["LiftTray-v0, modality_dropped"] is True  # loses 6 points vs Feature Concat's 20
     report = markdown(results)
     assert "**NO**" in report and "Where HemiDiff falls short" in report
+    assert "| HemiDiff (full) | -6 (-11%) |" in report  # change from nominal, in points and relative
     good = _synthetic(
         {"expert_rgb": 0.4, "feature_concat": 0.4, "hemidiff": 0.6}, {"feature_concat": 0.1, "hemidiff": 0.5}
     )
@@ -199,7 +200,7 @@ def test_micro_end_to_end_and_resume(tmp_path):
         "| DP (LeRobot diffusion, RGB) | 0% [0, 79] (n=1) |" in report
         or "| DP (LeRobot diffusion, RGB) | 100%" in report
     )
-    assert report.count("| HemiDiff (full) |") == 2  # success table and robustness table
+    assert report.count("| HemiDiff (full) |") == 3  # success table, robustness table and its change from nominal
     assert "## Targets" in report
     shared = schema.load(out)  # the shared-schema summary beside the ledger
     assert shared["suite"] == "reproduce/micro" and [s["name"] for s in shared["sections"]] == ["success"]

@@ -224,15 +224,17 @@ def main(argv: list[str] | None = None) -> None:
         return {k: v for k, v in settings[task].items() if k != "source"}
 
     pending = []  # (table, keys, task, fn) of every cell not yet done under its task's setting
+    heterogeneous_cells = []  # those of them that evaluate the heterogeneous stage's checkpoints
 
-    def cell(table: dict, keys: list[str], task: str, fn) -> None:
+    def cell(table: dict, keys: list[str], task: str, fn) -> tuple | None:
         *parents, last = keys
         for k in parents:
             table = table.setdefault(k, {})
         if table.get(last, {}).get("setting") == setting_of(task):
             print(f"reproduce: {' / '.join(keys)} done, skipped", flush=True)
-        else:
-            pending.append((table, keys, task, fn))
+            return None
+        pending.append((table, keys, task, fn))
+        return pending[-1]
 
     train_seconds: dict[tuple[str, str], float | None] = {}
 
@@ -269,8 +271,10 @@ def main(argv: list[str] | None = None) -> None:
     hetero = protocol.get("heterogeneous")
     if hetero and hetero["task"] in tasks and "hemidiff" in methods:
         for row in heterogeneous.ROWS:
-            cell(results.setdefault("heterogeneous", {}), [hetero["task"], row], hetero["task"],
-                 lambda r=row: heterogeneous.evaluate_row(work, protocol, hetero["task"], setting_of(hetero["task"]), r))
+            heterogeneous_cells.append(cell(
+                results.setdefault("heterogeneous", {}), [hetero["task"], row], hetero["task"],
+                lambda r=row: heterogeneous.evaluate_row(work, protocol, hetero["task"], setting_of(hetero["task"]), r),
+            ))
 
     if "hemidiff" in methods:
         diag = protocol["diagnostics"]
@@ -291,16 +295,22 @@ def main(argv: list[str] | None = None) -> None:
         save(" / ".join(keys))
 
     if args.jobs > 1 and pending:
-        # Trainings first, `jobs` at a time (each task's demos once, before its trainings), then the evaluations.
+        # Trainings first, `jobs` at a time (each task's demos once, before its trainings); each evaluation starts
+        # once the checkpoints it reads are there (the heterogeneous stage's after that whole stage).
         needed = list(dict.fromkeys((trained_by(m), t) for m in methods for t in tasks))
         with ThreadPoolExecutor(args.jobs) as pool:
             list(pool.map(lambda t: cells.demos(work, protocol, t, settings[t]["difficulty"], settings[t]["demos"]), tasks))
-            jobs = [pool.submit(train, m, t) for m, t in needed]
+            trainings = [pool.submit(train, m, t) for m, t in needed]
+            stage = None
             if hetero and hetero["task"] in tasks and "hemidiff" in methods:
-                jobs.append(pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"])))
-            for job in jobs:
+                stage = pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"]))
+            for job in trainings:
                 job.result()
-            for job in [pool.submit(complete, *c) for c in pending]:
+            later = [c for c in heterogeneous_cells if c is not None]
+            evaluations = [pool.submit(complete, *c) for c in pending if not any(c is h for h in later)]
+            if stage is not None:
+                stage.result()
+            for job in [*evaluations, *(pool.submit(complete, *c) for c in later)]:
                 job.result()
     else:
         for c in pending:

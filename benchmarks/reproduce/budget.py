@@ -122,8 +122,8 @@ def markdown(budget: dict) -> str:
         "|---|---|---|",
         *(f"| {r['stage']} | {r['count']} | {r['seconds'] / 3600:.2f} |" for r in budget["rows"]),
         f"| **total** | | **{total / 3600:.2f}** |",
-        *([f"| **wall time with `--jobs {budget['jobs']}`** (the runs spread over {budget['jobs']} workers, each "
-           f"at the probed {budget['threads']}-thread rates) | | **{total / budget['jobs'] / 3600:.2f}** |"]
+        *([(f"| **wall time with `--jobs {budget['jobs']}`** (the runs spread over {budget['jobs']} workers, each "
+            f"at the probed {budget['threads']}-thread rates) | | **{total / budget['jobs'] / 3600:.2f}** |")]
           if budget.get("jobs", 1) > 1 else []),
         "",
         "| task | policy | s per update | training start-up s | s per evaluation episode | evaluation start-up s |",

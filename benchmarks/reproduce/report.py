@@ -95,6 +95,15 @@ def paired(results: dict) -> list[dict]:
     return rows
 
 
+def _drop(nominal: dict | None, perturbed: dict | None) -> str:
+    """Perturbed minus nominal success in points, and relative to nominal ("—" where either is missing)."""
+    if not nominal or not perturbed:
+        return "—"
+    a, b = nominal["success_rate"], perturbed["success_rate"]
+    relative = f" ({100 * (b - a) / a:+.0f}%)" if a > 0 else ""
+    return f"{100 * (b - a):+.0f}{relative}"
+
+
 def _pct(x: float | None) -> str:
     return "—" if x is None else f"{100 * x:.1f}"
 
@@ -152,6 +161,18 @@ def markdown(results: dict) -> str:
                     + " | ".join(_cell(rob.get(m, {}).get(task, {}).get(x)) for x in perts)
                     + " |"
                 )
+        out += [
+            "",
+            f"Change from nominal on {task}, in points of success (relative change in parentheses):",
+            "",
+            "| method | " + " | ".join(perts) + " |",
+            "|---|" + "---|" * len(perts),
+        ]
+        for m in p["robustness"]["methods"]:
+            if m in results["methods"]:
+                nominal = results["cells"].get(m, {}).get(task)
+                out.append(f"| {METHODS[m].label} | "
+                           + " | ".join(_drop(nominal, rob.get(m, {}).get(task, {}).get(x)) for x in perts) + " |")
     for task, rows in results.get("heterogeneous", {}).items():
         if not rows:  # its rows are still running
             continue
