@@ -2,6 +2,8 @@
 
     .venv/bin/hemidiff-quickstart --workdir W [options] 2>&1 | tee W.log
     .venv/bin/python -m benchmarks.quickstart_record --log W.log --workdir W --label "..." [--eval-dir W/eval_X]
+    .venv/bin/python -m benchmarks.quickstart_record --log B.log --workdir W --label "blind" --eval-dir B \
+        --checkpoint <a baseline's checkpoint>   # another policy evaluated on the main job's seeds
     .venv/bin/python -m benchmarks.quickstart_record --log W.log --workdir W --label trial --results /tmp/q  # a trial
 
 Reads the stage times from the quickstart's own output (``=== <stage> done in N s``), the demos' summary line, the
@@ -44,9 +46,8 @@ def record(args: argparse.Namespace) -> dict:
     workdir = Path(args.workdir)
     eval_dir = Path(args.eval_dir) if args.eval_dir else workdir / "eval"
     metrics = json.loads((eval_dir / "eval_info.json").read_text())["per_task"][0]["metrics"]
-    train_config = json.loads(
-        (workdir / "train" / "checkpoints" / "last" / "pretrained_model" / "train_config.json").read_text()
-    )
+    checkpoint = Path(args.checkpoint) if args.checkpoint else workdir / "train" / "checkpoints" / "last" / "pretrained_model"
+    train_config = json.loads((checkpoint / "train_config.json").read_text())
     policy = train_config["policy"]
     demos = [json.loads(line) for line in log.splitlines() if line.startswith('{"task"')]
     command = next((line[2:] for line in log.splitlines() if line.startswith("$ ") and "lerobot-eval" in line), "")
@@ -92,6 +93,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--workdir", required=True, help="the quickstart's --workdir")
     parser.add_argument("--label", required=True, help="name of this run in the table")
     parser.add_argument("--eval-dir", default=None, help="another lerobot-eval output of the same checkpoint")
+    parser.add_argument("--checkpoint", default=None, help="the checkpoint that evaluation ran (default: the "
+                        "quickstart's own), e.g. a baseline evaluated on the main job's seeds")
     parser.add_argument("--eval-overrides", default="", help="what that evaluation changed, e.g. lambda 0")
     parser.add_argument("--note", default="", help="one line on the run (machine load, what was learnt)")
     args, run = schema.start(parser, SUITE, argv, module="quickstart_record")

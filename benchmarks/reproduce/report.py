@@ -147,32 +147,26 @@ def markdown(results: dict) -> str:
     rob = results.get("robustness", {})
     perts = list(p["robustness"]["perturbations"])
     for task in p["robustness"]["tasks"]:
+        cells, changes = [], []
+        for m in (m for m in p["robustness"]["methods"] if m in results["methods"]):
+            nominal, by_pert = results["cells"].get(m, {}).get(task), rob.get(m, {}).get(task, {})
+            cells.append(f"| {METHODS[m].label} | {_cell(nominal)} | "
+                         + " | ".join(_cell(by_pert.get(x)) for x in perts) + " |")
+            changes.append(f"| {METHODS[m].label} | " + " | ".join(_drop(nominal, by_pert.get(x)) for x in perts) + " |")
         out += [
             "",
             f"## Robustness on {task} (Fig. 11(a) analog; eval-only reruns of the same checkpoints)",
             "",
             "| method | nominal | " + " | ".join(perts) + " |",
             "|---|---|" + "---|" * len(perts),
-        ]
-        for m in p["robustness"]["methods"]:
-            if m in results["methods"]:
-                out.append(
-                    f"| {METHODS[m].label} | {_cell(results['cells'].get(m, {}).get(task))} | "
-                    + " | ".join(_cell(rob.get(m, {}).get(task, {}).get(x)) for x in perts)
-                    + " |"
-                )
-        out += [
+            *cells,
             "",
             f"Change from nominal on {task}, in points of success (relative change in parentheses):",
             "",
             "| method | " + " | ".join(perts) + " |",
             "|---|" + "---|" * len(perts),
+            *changes,
         ]
-        for m in p["robustness"]["methods"]:
-            if m in results["methods"]:
-                nominal = results["cells"].get(m, {}).get(task)
-                out.append(f"| {METHODS[m].label} | "
-                           + " | ".join(_drop(nominal, rob.get(m, {}).get(task, {}).get(x)) for x in perts) + " |")
     for task, rows in results.get("heterogeneous", {}).items():
         if not rows:  # its rows are still running
             continue
