@@ -246,6 +246,8 @@ def run_eval(
         cmd.append("--env.environment_state=true")
     if e.get("episode_length"):
         cmd.append(f"--env.episode_length={e['episode_length']}")
+    if e.get("render_size"):  # lerobot-eval's videos of the first episodes; smaller renders cost less
+        cmd.append(f"--env.render_size=[{','.join(map(str, e['render_size']))}]")
     if settings:
         cmd.append(f"--env.perturbations={json.dumps(settings)}")
     seconds = run(cmd, work / "logs" / f"eval_{out.name}.log")
