@@ -117,7 +117,7 @@ def markdown(budget: dict) -> str:
             "(`python -m benchmarks.reproduce --budget`); evaluation rates are upper bounds (every episode runs to "
             "its step limit)."
         ),
-        *([f"Note: {budget['note']}.", ""] if budget.get("note") else []),
+        *(["", f"Note: {budget['note']}."] if budget.get("note") else []),
         "",
         "| stage | runs | hours |",
         "|---|---|---|",
