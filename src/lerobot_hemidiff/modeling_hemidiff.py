@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import copy
 import logging
+import re
 import time
 from collections import deque
 
@@ -316,7 +317,14 @@ class HemiDiffPolicy(PreTrainedPolicy):
         except Exception as err:  # safetensors raises several types for truncated or corrupt files
             raise ValueError(f"Cannot read HemiDiff checkpoint {model_file}: {err}") from err
         model.coordination.energy.kinematics.check_description(state, "coordination.energy.kinematics.")
-        check_state_dict(model.state_dict(), state, model_file)
+        expected = model.state_dict()
+        if not any(ROUTER_WEIGHT.search(k) for k in expected):  # uniform or fixed weights asked for at evaluation
+            unused = [k for k in state if ROUTER_WEIGHT.search(k)]
+            if unused:
+                logger.info("HemiDiff: router_mode=%s; the checkpoint's trained router (%d tensors) is not used.",
+                            model.config.router_mode, len(unused))
+                state = {k: v for k, v in state.items() if k not in unused}
+        check_state_dict(expected, state, model_file)
         model.load_state_dict(state, strict=True)
         return model
 
@@ -387,6 +395,8 @@ def describe_experts(config: HemiDiffConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
+ROUTER_WEIGHT = re.compile(r"(^|\.)router\.")
+"""Names of the asymmetric router's tensors in a state dict (`model.router.*`, `ema_model.router.*`)."""
 DATA_DERIVED_BUFFERS = ("coordination.reference.", "coordination.energy.action_")
 """Buffers computed from a training dataset: a checkpoint's values (and sizes) replace those of a new dataset."""
 

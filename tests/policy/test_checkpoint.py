@@ -8,6 +8,7 @@ from helpers import random_batch, tiny_config
 from huggingface_hub import ModelCard
 from safetensors.torch import load_file, save_file
 
+from lerobot_hemidiff.configuration_hemidiff import HemiDiffConfig
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
 
 
@@ -99,3 +100,17 @@ def test_push_to_hub_uploads_weights_and_card_naming_experts(saved):
     assert "## HemiDiff experts" in uploaded["card"]
     for name in ("rgb", "pointcloud", "tactile", "observation.tactile"):
         assert name in uploaded["card"]
+
+
+@pytest.mark.parametrize("mode", ["uniform", "fixed"])
+def test_a_trained_router_is_left_unused_when_evaluation_asks_for_other_weights(saved, mode):
+    policy, path = saved
+    names = [s.name for s in policy.config.experts]
+    config = HemiDiffConfig.from_pretrained(path)  # as lerobot-eval applies `--policy.router_mode=...`
+    config.router_mode, config.router_fixed_weights = mode, [1 / len(names)] * len(names)
+    loaded = HemiDiffPolicy.from_pretrained(path, config=config)
+    assert not any(".router." in k for k in loaded.state_dict())
+    weights = {k: v for k, v in loaded.state_dict().items() if k.startswith("model.experts.")}
+    assert all(torch.equal(v, policy.state_dict()[k]) for k, v in weights.items())
+    loaded.predict_action_chunk(random_batch(loaded.config, with_action=False))
+    assert torch.allclose(loaded.last_info["router_weights_left"], torch.full((3, len(names)), 1 / len(names)))
