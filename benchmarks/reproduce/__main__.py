@@ -9,7 +9,7 @@
 Every (method, task) cell trains with `lerobot-train --policy.type=...` on the same `hemidiff-demos` dataset and is
 evaluated with `lerobot-eval --env.type=bimanual` on fixed seeds; robustness cells are eval-only reruns of the same
 checkpoint with `--env.perturbations=...`. Resumable: a cell in ledger.json is never redone, a crashed training run
-resumes from its last checkpoint. Writes, under benchmarks/results/reproduce/<protocol>/ after every cell (commit that
+resumes from its last checkpoint, and a cell whose CLI run fails is listed at the end while the others go on. Writes, under benchmarks/results/reproduce/<protocol>/ after every cell (commit that
 folder yourself): ledger.json (every cell), claims.md (the full report, generated from it), PNG plots, and the
 shared-schema results.json / report.md (benchmarks.reproduce.summary).
 """
@@ -288,8 +288,16 @@ def main(argv: list[str] | None = None) -> None:
 
                 cell(results["diagnostics"], [task, pert or "nominal"], task, diagnose)
 
+    failed: list[str] = []  # cells whose run raised; the others go on
+
     def complete(table: dict, keys: list[str], task: str, fn) -> None:
-        value = {**fn(), "setting": setting_of(task)}
+        try:
+            value = {**fn(), "setting": setting_of(task)}
+        except RuntimeError as err:  # a CLI run failed (`cells.run`; the message names its log)
+            with lock:
+                failed.append(f"{' / '.join(keys)}: {str(err).splitlines()[0]}")
+            print(f"reproduce: {' / '.join(keys)} FAILED: {err}", flush=True)
+            return
         with lock:
             table[keys[-1]] = value
         save(" / ".join(keys))
@@ -316,6 +324,8 @@ def main(argv: list[str] | None = None) -> None:
         for c in pending:
             complete(*c)
     save("report regenerated")
+    if failed:
+        sys.exit("reproduce: these cells failed (rerun the same command to retry them):\n  " + "\n  ".join(failed))
 
 
 if __name__ == "__main__":
