@@ -9,9 +9,10 @@
 Every (method, task) cell trains with `lerobot-train --policy.type=...` on the same `hemidiff-demos` dataset and is
 evaluated with `lerobot-eval --env.type=bimanual` on fixed seeds; robustness cells are eval-only reruns of the same
 checkpoint with `--env.perturbations=...`. Resumable: a cell in ledger.json is never redone, a crashed training run
-resumes from its last checkpoint, and a cell whose CLI run fails is listed at the end while the others go on. Writes, under benchmarks/results/reproduce/<protocol>/ after every cell (commit that
-folder yourself): ledger.json (every cell), claims.md (the full report, generated from it), PNG plots, and the
-shared-schema results.json / report.md (benchmarks.reproduce.summary).
+resumes from its last checkpoint, and a cell whose CLI run fails is listed at the end while the others go on.
+Writes, under benchmarks/results/reproduce/<protocol>/ after every cell (commit that folder yourself): ledger.json
+(every cell), claims.md (the full report, generated from it), PNG plots, and the shared-schema results.json /
+report.md (benchmarks.reproduce.summary).
 """
 
 from __future__ import annotations
