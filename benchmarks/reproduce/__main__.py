@@ -32,6 +32,8 @@ from . import budget, cells, heterogeneous, summary
 from .diagnostics import rollout_diagnostics
 from .methods import METHODS, trained_by
 
+STAGES = ("main", "robustness", "heterogeneous", "diagnostics")
+"""The runner's tables, in the order their cells are queued."""
 CALIBRATION_METHODS = ["diffusion_blind", "diffusion"]
 """The calibration's pair: a blind policy that must fail, a camera policy that must land in the target range."""
 from .plots import write_plots
@@ -49,6 +51,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--tasks", nargs="+", help="subset of the protocol's tasks")
     parser.add_argument("--methods", nargs="+", choices=list(METHODS), help="subset of the protocol's methods")
     parser.add_argument("--calibrate", action="store_true", help="run the diffusion calibration grid and exit")
+    parser.add_argument("--stages", nargs="+", choices=STAGES, default=list(STAGES),
+                        help="which tables to run (default: all); the others keep what the ledger has")
     parser.add_argument(
         "--report-only", action="store_true", help="rebuild every report and plot from the results files, run nothing"
     )
@@ -224,18 +228,20 @@ def main(argv: list[str] | None = None) -> None:
     def setting_of(task: str) -> dict:
         return {k: v for k, v in settings[task].items() if k != "source"}
 
-    pending = []  # (table, keys, task, fn) of every cell not yet done under its task's setting
-    heterogeneous_cells = []  # those of them that evaluate the heterogeneous stage's checkpoints
+    pending = []  # (table, keys, task, fn, needs) of every cell not yet done under its task's setting; `needs`:
+    # ("train", method, task) or ("heterogeneous",), what must be trained before its evaluation
 
-    def cell(table: dict, keys: list[str], task: str, fn) -> tuple | None:
+    table_order: dict[int, list[str]] = {}  # id(table) -> its cells' keys in table order (cells finish in any order)
+
+    def cell(table: dict, keys: list[str], task: str, fn, needs: tuple) -> None:
         *parents, last = keys
         for k in parents:
             table = table.setdefault(k, {})
+        table_order.setdefault(id(table), []).append(last)
         if table.get(last, {}).get("setting") == setting_of(task):
             print(f"reproduce: {' / '.join(keys)} done, skipped", flush=True)
-            return None
-        pending.append((table, keys, task, fn))
-        return pending[-1]
+        else:
+            pending.append((table, keys, task, fn, needs))
 
     train_seconds: dict[tuple[str, str], float | None] = {}
 
@@ -253,12 +259,13 @@ def main(argv: list[str] | None = None) -> None:
         seconds = train_seconds.get((trained_by(method), task)) if method == trained_by(method) else None
         return {**result, "train_seconds": seconds, "checkpoint": str(checkpoint.relative_to(work))}
 
-    for method in methods:
+    for method in methods if "main" in args.stages else []:
         for task in tasks:
-            cell(results["cells"], [method, task], task, lambda m=method, t=task: nominal(m, t))
+            cell(results["cells"], [method, task], task, lambda m=method, t=task: nominal(m, t),
+                 ("train", trained_by(method), task))
 
     rob = protocol["robustness"]
-    for method in (m for m in rob["methods"] if m in methods):
+    for method in (m for m in rob["methods"] if m in methods and "robustness" in args.stages):
         for task in (t for t in rob["tasks"] if t in tasks):
             for pert in rob["perturbations"]:
 
@@ -267,17 +274,19 @@ def main(argv: list[str] | None = None) -> None:
                         work, protocol, m, t, train(m, t), settings[t]["difficulty"], protocol["eval"]["episodes"], x
                     )
 
-                cell(results["robustness"], [method, task, pert], task, perturbed)
+                cell(results["robustness"], [method, task, pert], task, perturbed, ("train", trained_by(method), task))
 
     hetero = protocol.get("heterogeneous")
-    if hetero and hetero["task"] in tasks and "hemidiff" in methods:
+    hetero = hetero if hetero and hetero["task"] in tasks and "hemidiff" in methods and "heterogeneous" in args.stages else None
+    if hetero:
         for row in heterogeneous.ROWS:
-            heterogeneous_cells.append(cell(
+            cell(
                 results.setdefault("heterogeneous", {}), [hetero["task"], row], hetero["task"],
                 lambda r=row: heterogeneous.evaluate_row(work, protocol, hetero["task"], setting_of(hetero["task"]), r),
-            ))
+                ("heterogeneous",),
+            )
 
-    if "hemidiff" in methods:
+    if "hemidiff" in methods and "diagnostics" in args.stages:
         diag = protocol["diagnostics"]
         for task in tasks:
             cases = [None] + ([diag["perturbation"]] if diag.get("perturbation") and task == diag["router_plot_task"] else [])
@@ -287,12 +296,15 @@ def main(argv: list[str] | None = None) -> None:
                     checkpoint = train("hemidiff", t)
                     return rollout_diagnostics(checkpoint, protocol, t, settings[t]["difficulty"], diag["seed"], x)
 
-                cell(results["diagnostics"], [task, pert or "nominal"], task, diagnose)
+                cell(results["diagnostics"], [task, pert or "nominal"], task, diagnose, ("train", "hemidiff", task))
 
     failed: list[str] = []  # cells whose run raised; the others go on
 
-    def complete(table: dict, keys: list[str], task: str, fn) -> None:
+    def complete(table: dict, keys: list[str], task: str, fn, needs: tuple, ready=None) -> None:
+        """Run one cell (after `ready`, the future of what it needs, when given) and save it."""
         try:
+            if ready is not None:
+                ready.result()
             value = {**fn(), "setting": setting_of(task)}
         except RuntimeError as err:  # a CLI run failed (`cells.run`; the message names its log)
             with lock:
@@ -301,25 +313,25 @@ def main(argv: list[str] | None = None) -> None:
             return
         with lock:
             table[keys[-1]] = value
+            rank = table_order[id(table)]
+            for k in sorted(table, key=lambda k: rank.index(k) if k in rank else len(rank)):
+                table[k] = table.pop(k)
         save(" / ".join(keys))
 
     if args.jobs > 1 and pending:
-        # Trainings first, `jobs` at a time (each task's demos once, before its trainings); each evaluation starts
-        # once the checkpoints it reads are there (the heterogeneous stage's after that whole stage).
-        needed = list(dict.fromkeys((trained_by(m), t) for m in methods for t in tasks))
+        # Trainings first, `jobs` at a time (each task's demos once, before its trainings), then every cell, those
+        # whose checkpoints exist already first; a cell whose training is still running waits for it.
+        needed = list(dict.fromkeys(c[4] for c in pending))
         with ThreadPoolExecutor(args.jobs) as pool:
             list(pool.map(lambda t: cells.demos(work, protocol, t, settings[t]["difficulty"], settings[t]["demos"]), tasks))
-            trainings = [pool.submit(train, m, t) for m, t in needed]
-            stage = None
-            if hetero and hetero["task"] in tasks and "hemidiff" in methods:
-                stage = pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"]))
-            for job in trainings:
-                job.result()
-            later = [c for c in heterogeneous_cells if c is not None]
-            evaluations = [pool.submit(complete, *c) for c in pending if not any(c is h for h in later)]
-            if stage is not None:
-                stage.result()
-            for job in [*evaluations, *(pool.submit(complete, *c) for c in later)]:
+            trained = {n: n[0] == "train" and cells.trained(work, n[1], n[2], setting_of(n[2])) for n in needed}
+            ready = {
+                n: pool.submit(train, n[1], n[2]) if n[0] == "train" else
+                pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"]))
+                for n in sorted(needed, key=lambda n: trained[n])  # trainings to run first
+            }
+            order = sorted(pending, key=lambda c: not trained[c[4]])
+            for job in [pool.submit(complete, *c, ready[c[4]]) for c in order]:
                 job.result()
     else:
         for c in pending:

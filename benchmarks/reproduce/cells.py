@@ -133,13 +133,30 @@ def policy_flags(protocol: dict, name: str, steps: int) -> list[str]:
     return flags
 
 
+def train_dir(work: Path, method_name: str, task: str, setting: dict) -> Path:
+    """Where the checkpoint method `method_name` is evaluated on is trained for `task` under `setting`."""
+    s = setting
+    return work / "train" / f"{trained_by(method_name)}__{task}__{s['difficulty']}_{s['demos']}demos_{s['steps']}steps"
+
+
+def final_checkpoint(out: Path, steps: int) -> Path:
+    """The last checkpoint of a `steps`-step lerobot-train run in `out`."""
+    return out / "checkpoints" / f"{steps:06d}" / "pretrained_model"
+
+
+def trained(work: Path, method_name: str, task: str, setting: dict) -> bool:
+    """Whether `train` would return at once (that training has finished)."""
+    path = final_checkpoint(train_dir(work, method_name, task, setting), setting["steps"])
+    return (path / "model.safetensors").exists()
+
+
 def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict) -> tuple[Path, float | None]:
     """Train the checkpoint method `method_name` is evaluated on for `task`, resuming a crashed run; its final
     checkpoint and the seconds spent now (None: trained earlier, e.g. by the calibration or another row)."""
     method_name = trained_by(method_name)
     steps, difficulty, n = setting["steps"], setting["difficulty"], setting["demos"]
     data = demos(work, protocol, task, difficulty, n)
-    out = work / "train" / f"{method_name}__{task}__{difficulty}_{n}demos_{steps}steps"
+    out = train_dir(work, method_name, task, setting)
     flags = [*policy_flags(protocol, method_name, steps), f"--dataset.episodes=[{','.join(map(str, range(n)))}]"]
     return lerobot_train(work, protocol, out, steps, flags, data)
 
@@ -151,7 +168,7 @@ def lerobot_train(
     `--dataset.*`), in `out`, resuming a crashed run; its final checkpoint and the seconds spent now (None: done
     earlier)."""
     t = protocol["train"]
-    final = out / "checkpoints" / f"{steps:06d}" / "pretrained_model"
+    final = final_checkpoint(out, steps)
     if (final / "model.safetensors").exists():
         return final, None
     last = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
