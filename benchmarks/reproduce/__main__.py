@@ -330,8 +330,8 @@ def main(argv: list[str] | None = None) -> None:
                 pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"]))
                 for n in sorted(needed, key=lambda n: trained[n])  # trainings to run first
             }
-            order = sorted(pending, key=lambda c: not trained[c[4]])
-            for job in [pool.submit(complete, *c, ready[c[4]]) for c in order]:
+            queue = sorted(pending, key=lambda c: not trained[c[4]])
+            for job in [pool.submit(complete, *c, ready[c[4]]) for c in queue]:
                 job.result()
     else:
         for c in pending:
