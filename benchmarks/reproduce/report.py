@@ -226,7 +226,7 @@ def markdown(results: dict) -> str:
         ]
         for task, cases in results.get("diagnostics", {}).items():
             for case, d in cases.items():
-                fmt = lambda w: ", ".join(f"{k} {v:.2f}" for k, v in w.items())
+                fmt = lambda w: ", ".join(f"{k.replace('|', '/')} {v:.2f}" for k, v in w.items())  # a|b: a pair
                 out.append(
                     f"| {task} | {case} | {d['success']} | {fmt(d['router_weights_mean']['left'])} | "
                     f"{fmt(d['router_weights_mean']['right'])} | {fmt(d['expert_cosine_mean'])} |"
