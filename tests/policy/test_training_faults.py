@@ -36,7 +36,8 @@ def test_a_killed_training_run_resumes_to_the_same_step_count(tmp_path):
            "--save_freq=2", "--log_freq=1", f"--output_dir={out_dir}", "--wandb.enable=false"]
     log = (tmp_path / "first.txt").open("w")
     proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=ENV)
-    first = out_dir / "checkpoints" / "000002" / "training_state" / "training_step.json"
+    # `last` is linked after a checkpoint is written whole: killing before that leaves no checkpoint to resume
+    first = out_dir / "checkpoints" / "last" / "training_state" / "training_step.json"
     deadline = time.monotonic() + 240
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
