@@ -8,7 +8,7 @@
    writing the weights per chunk (router_weights.json, and router_weights.png with matplotlib) next to the videos.
 
 The run's settings are the two config files (`--config-dir`); each option below overrides one field of them for
-all three stages (the demos are recorded with the evaluation env's settings and the policy's modalities). Every
+every stage (the demos are recorded with the evaluation env's settings and the policy's modalities). Every
 stage is resumable: demos append to the dataset and skip episodes already recorded, a finished training run is not
 repeated, and the evaluation is rerun only when asked (`--force-eval`).
 """
@@ -89,11 +89,15 @@ class MainJob:
         self.eval_seed = self.eval.get("seed", _lerobot_eval_seed()) if args.seed is None else args.seed + EVAL_SEED_OFFSET
         self.steps = args.steps or self.train["steps"]
 
+    def sampler_overrides(self) -> dict:
+        """Sampler fields of the policy config given on the command line (stored in the checkpoint by training;
+        applied again at evaluation and in the router trace)."""
+        fields = {"noise_scheduler_type": self.args.noise_scheduler, "num_inference_steps": self.args.inference_steps}
+        return {k: v for k, v in fields.items() if v is not None}
+
     def sampler_flags(self) -> list[str]:
-        """`--policy.*` sampler overrides (stored in the checkpoint by training; applied again at evaluation)."""
-        flags = {"--policy.noise_scheduler_type": self.args.noise_scheduler,
-                 "--policy.num_inference_steps": self.args.inference_steps}
-        return [f"{flag}={value}" for flag, value in flags.items() if value is not None]
+        """`--policy.*` flags of `sampler_overrides`."""
+        return [f"--policy.{k}={v}" for k, v in self.sampler_overrides().items()]
 
     def env_config(self):
         """The evaluation env as lerobot-eval builds it from eval.json and the overrides (for the router trace)."""
@@ -186,10 +190,7 @@ def router_weights(job: MainJob, checkpoint: Path, out: Path) -> None:
     from lerobot_hemidiff import router_trace
 
     print(f"\n=== 4/4 router weights over one episode (seed {job.eval_seed})", flush=True)
-    overrides = {k.removeprefix("--policy."): v for k, v in (f.split("=", 1) for f in job.sampler_flags())}
-    if "num_inference_steps" in overrides:
-        overrides["num_inference_steps"] = int(overrides["num_inference_steps"])
-    episode = router_trace.trace(job.env_config(), checkpoint, job.eval_seed, **overrides)
+    episode = router_trace.trace(job.env_config(), checkpoint, job.eval_seed, **job.sampler_overrides())
     out.mkdir(parents=True, exist_ok=True)
     (out / "router_weights.json").write_text(json.dumps(episode, indent=1))
     print(router_trace.describe(episode))
