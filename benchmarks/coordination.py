@@ -197,14 +197,7 @@ def _train(task: str, args, workdir: Path) -> tuple[Path, Path, object]:
 
 def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) -> dict:
     """Success, executed relative-pose error vs the demonstrations and chunk time for one lambda."""
-    from lerobot_hemidiff.env_config import BimanualEnvConfig
-
-    difficulty = json.loads(job.difficulty) if job.difficulty.startswith("{") else job.difficulty
-    env_cfg = BimanualEnvConfig(
-        task=f"{task}-v0", difficulty=difficulty, modalities=job.modalities,
-        num_points=job.num_points, workspace_box=job.workspace_box,
-    )
-    setup = rollout.load(env_cfg, checkpoint, coordination_lambda=lam, coordination_last_k_steps=args.last_k_steps)
+    setup = rollout.load(job.env_config(), checkpoint, coordination_lambda=lam, coordination_last_k_steps=args.last_k_steps)
     kinematics = _kinematics()
     _, demo_states = load_episodes(data)
     reference = DemonstrationReference.from_episodes(kinematics, demo_states, window=5)
@@ -262,8 +255,11 @@ def stage_policy(args, run: provenance.Run) -> None:
     for task in args.tasks:
         data, checkpoint, job = _train(task, args, args.workdir.resolve())
         settings["tasks"][task] = {
-            **{k: getattr(job, k) for k in ("difficulty", "episodes", "modalities", "num_points", "workspace_box",
-                                             "steps", "batch_size", "down_dims", "seed")},
+            **{k: getattr(job, k) for k in ("difficulty", "modalities", "cameras", "image_size", "num_points",
+                                             "workspace_box", "steps", "seed")},
+            "episodes": job.args.episodes,
+            "batch_size": job.args.batch_size or job.train["batch_size"],
+            "down_dims": job.args.down_dims or job.train["policy"]["down_dims"],
             **{k: getattr(args, k) for k in ("eval_episodes", "eval_seed", "threads")},
         }
         for lam in args.lambdas:

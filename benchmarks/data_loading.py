@@ -29,7 +29,7 @@ from benchmarks import runner, schema
 from lerobot_hemidiff.cli import quickstart
 
 MAIN_JOB = quickstart.MainJob(quickstart.parse_args([]))
-"""The main job's settings (configs/main_job): its difficulty and point-cloud crop."""
+"""The main job's settings (configs/main_job): its point-cloud crop, if any."""
 SUITE = "data_loading"
 TITLE = "LeRobotDataset sample cost per recorded modality set"
 COLUMNS = [
@@ -51,14 +51,14 @@ CONFIGS = {
 }
 """Name -> (modalities, points per cloud)."""
 DESCRIPTION = ("One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default "
-               "windows); median over spread-out frames; point clouds cropped above the table top.")
+               "windows); median over spread-out frames; point clouds cropped as in the main job.")
 OBSERVATION_KEYS = {"pointcloud": "observation.pointcloud", "tactile": "observation.tactile",
                     "rgb": "observation.images.top"}
 
 
 def record(root: Path, modalities: list[str], points: int, episodes: int) -> None:
     runner.run([runner.BIN / "hemidiff-demos", "--task", "LiftTray-v0", "--episodes", episodes, "--root", root,
-                "--num-points", points, "--workspace-box", *MAIN_JOB.workspace_box[0], *MAIN_JOB.workspace_box[1],
+                "--num-points", points, *MAIN_JOB.crop_flags(),
                 "--cameras", "top",
                 "--modalities", *modalities])
 

@@ -34,7 +34,7 @@ from benchmarks import runner, schema
 from lerobot_hemidiff.cli import quickstart
 
 MAIN_JOB = quickstart.MainJob(quickstart.parse_args([]))
-"""The main job's settings (configs/main_job): its difficulty and point-cloud crop."""
+"""The main job's settings (configs/main_job): its difficulty and point-cloud crop, if any."""
 SUITE = "training_speed"
 TITLE = "Training speed: LeRobot diffusion and HemiDiff, stock vs fast dataset reader"
 RUN_COLUMNS = [
@@ -89,8 +89,7 @@ LOG_LINE = re.compile(r"step:(\S+) .*?loss:([\d.]+) .*?updt_s:([\d.]+) data_s:([
 
 def record_dataset(root: Path, flags: list[str], episodes: int) -> None:
     runner.run([runner.BIN / "hemidiff-demos", "--task", "LiftTray-v0", "--episodes", episodes, "--root", root,
-                "--difficulty", MAIN_JOB.difficulty, "--seed", "0", "--workspace-box", *MAIN_JOB.workspace_box[0],
-                *MAIN_JOB.workspace_box[1], *flags])
+                "--difficulty", MAIN_JOB.difficulty, "--seed", "0", *MAIN_JOB.crop_flags(), *flags])
 
 
 def train_run(name: str, root: Path, loader: str, workers: int, flags: list[str], args, work: Path) -> dict:

@@ -41,9 +41,7 @@ def test_demos_training_and_evaluation_share_the_sensor_settings(tmp_path):
     assert value(evaluation, "--policy.path") == str(tmp_path / "train" / "checkpoints" / "last" / "pretrained_model")
 
 
-def test_default_crop_drops_the_table_top_and_state_only_runs_train_a_state_expert(tmp_path):
-    demos, _, _ = commands(tmp_path)
-    assert float(demos[demos.index("--workspace-box") + 3]) > 0  # z minimum above the table top
+def test_state_only_runs_train_a_state_expert(tmp_path):
     _, train, evaluation = commands(tmp_path, "--modalities", "state")
     assert json.loads(value(train, "--policy.modalities")) == ["state"]
     assert value(evaluation, "--env.modalities") == "[]"
@@ -66,9 +64,9 @@ def test_the_stages_run_from_the_config_files_and_record_demos_with_the_evaluati
     assert demos[demos.index("--difficulty") + 1] == quickstart._json(env["difficulty"])
     assert value(evaluation, "--env.difficulty") == quickstart._json(env["difficulty"])
     assert demos[demos.index("--num-points") + 1] == str(env["num_points"])
-    box = demos[demos.index("--workspace-box") + 1 : demos.index("--workspace-box") + 7]
-    assert [float(v) for v in box] == [*env["workspace_box"][0], *env["workspace_box"][1]]
-    assert float(box[2]) > 0  # the crop starts above the table top
+    assert demos[demos.index("--cameras") + 1 : demos.index("--image-size")] == env["cameras"]
+    assert demos[demos.index("--image-size") + 1 : demos.index("--image-size") + 3] == [str(n) for n in env["image_size"]]
+    assert "--workspace-box" not in demos  # lerobot-eval's env keeps its default crop too
     modalities = TRAIN_CONFIG["policy"]["modalities"]
     assert demos[demos.index("--modalities") + 1 :] == modalities
     assert value(evaluation, "--env.modalities") == f"[{','.join(modalities)}]"
@@ -110,9 +108,11 @@ def test_the_router_trace_episode_runs_on_the_evaluation_env_from_its_first_seed
     _, _, evaluation = commands(tmp_path, *argv[2:])
     env = job.env_config()
     assert (env.task, env.difficulty, env.num_points) == (value(evaluation, "--env.task"), "medium", 64)
-    assert env.modalities == TRAIN_CONFIG["policy"]["modalities"] and env.workspace_box == EVAL_CONFIG["env"]["workspace_box"]
+    assert env.modalities == TRAIN_CONFIG["policy"]["modalities"]
+    assert (env.cameras, list(env.image_size)) == (EVAL_CONFIG["env"]["cameras"], EVAL_CONFIG["env"]["image_size"])
     assert job.eval_seed == EVAL_CONFIG["seed"]
     assert quickstart.MainJob(quickstart.parse_args([*argv, "--seed", "3"])).eval_seed == 3 + quickstart.EVAL_SEED_OFFSET
     episode = {"router_weights_mean": {"left": {"pointcloud": 0.625, "tactile": 0.375},
                                        "right": {"pointcloud": 0.5, "tactile": 0.5}}}
     assert router_trace.describe(episode) == "left arm: pointcloud 0.62  tactile 0.38\nright arm: pointcloud 0.50  tactile 0.50"
+

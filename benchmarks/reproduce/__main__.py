@@ -327,7 +327,7 @@ def main(argv: list[str] | None = None) -> None:
             trained = {n: n[0] == "train" and cells.trained(work, n[1], n[2], setting_of(n[2])) for n in needed}
             ready = {
                 n: pool.submit(train, n[1], n[2]) if n[0] == "train" else
-                pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"]))
+                pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"]), args.jobs)
                 for n in sorted(needed, key=lambda n: trained[n])  # trainings to run first
             }
             queue = sorted(pending, key=lambda c: not trained[c[4]])

@@ -11,6 +11,7 @@ and the stage each episode reached.
 from __future__ import annotations
 
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from . import cells
@@ -24,9 +25,12 @@ ROWS = {
 """Row name -> label, in table order."""
 
 
-def checkpoints(work: Path, protocol: dict, task: str, setting: dict) -> dict[str, tuple[Path, list[str]]]:
+def checkpoints(
+    work: Path, protocol: dict, task: str, setting: dict, jobs: int = 1
+) -> dict[str, tuple[Path, list[str]]]:
     """Each row's checkpoint and evaluation flags (datasets, stats sharing, trainings and composition, each skipped
-    when done)."""
+    when done); the RGB expert, the tactile expert and Feature Concat train `jobs` at a time, the router as soon as
+    both experts are trained."""
     h, hemidiff = protocol["heterogeneous"], [f"--config_path={cells.config_path(protocol, 'hemidiff')}"]
     difficulty, n, steps = setting["difficulty"], setting["demos"], setting["steps"]
     paired_n = max(2, n // h["paired_ratio"])
@@ -46,12 +50,13 @@ def checkpoints(work: Path, protocol: dict, task: str, setting: dict) -> dict[st
         return cells.lerobot_train(work, protocol, work / "train" / f"hetero_{modality}__{tag}_{steps}steps", steps,
                                    flags, data)[0]
 
-    rgb, tactile = expert("rgb", rgb_data), expert("tactile", paired_data)
-    concat = cells.lerobot_train(
-        work, protocol, work / "train" / f"hetero_concat__{tag}_{steps}steps", steps,
-        [*hemidiff, '--policy.modalities=["rgb","tactile"]', "--policy.feature_concat=true"],
-        paired_data,
-    )[0]
+    def feature_concat() -> Path:
+        return cells.lerobot_train(
+            work, protocol, work / "train" / f"hetero_concat__{tag}_{steps}steps", steps,
+            [*hemidiff, '--policy.modalities=["rgb","tactile"]', "--policy.feature_concat=true"],
+            paired_data,
+        )[0]
+
     def compose(name: str, *router: str) -> Path:
         out = work / "train" / f"hetero_{name}__{tag}_{steps}steps"
         if not (out / "model.safetensors").exists():
@@ -60,12 +65,17 @@ def checkpoints(work: Path, protocol: dict, task: str, setting: dict) -> dict[st
                       work / "logs" / f"compose_{name}__{tag}.log")
         return out
 
-    router = cells.lerobot_train(
-        work, protocol, work / "train" / f"hetero_router__{tag}_{steps}steps", h["router_steps"],
-        [f"--policy.path={compose('composed')}", "--policy.train_router_only=true",
-         *cells.training_fields(protocol, "hemidiff")], paired_data,
-    )[0]
-    fixed = compose("composed_fixed", "--router-mode", "fixed", "--fixed-weights", "0.5", "0.5")
+    with ThreadPoolExecutor(jobs) as pool:  # the longest (Feature Concat) first, the router beside it
+        trainings = [pool.submit(feature_concat), pool.submit(expert, "rgb", rgb_data),
+                     pool.submit(expert, "tactile", paired_data)]
+        rgb, tactile = trainings[1].result(), trainings[2].result()
+        router = cells.lerobot_train(
+            work, protocol, work / "train" / f"hetero_router__{tag}_{steps}steps", h["router_steps"],
+            [f"--policy.path={compose('composed')}", "--policy.train_router_only=true",
+             *cells.training_fields(protocol, "hemidiff")], paired_data,
+        )[0]
+        fixed = compose("composed_fixed", "--router-mode", "fixed", "--fixed-weights", "0.5", "0.5")
+        concat = trainings[0].result()
     no_guidance = "--policy.coordination_lambda=0"
     return {
         "rgb_expert": (rgb, [no_guidance]),

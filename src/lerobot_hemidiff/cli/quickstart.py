@@ -39,7 +39,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--task", help="gym_bimanual task id (without the namespace)")
     parser.add_argument("--difficulty", help="task difficulty: a preset (easy, medium, hard) or a JSON dict of the "
                         "task's difficulty fields, the rest from easy")
-    parser.add_argument("--episodes", type=int, default=100, help="successful scripted demonstrations to record")
+    parser.add_argument("--episodes", type=int, default=30, help="successful scripted demonstrations to record")
     parser.add_argument("--modalities", nargs="+", help="sensor modalities recorded and used by the experts besides "
                         "the state (rgb, pointcloud, semantic, tactile; `state` alone: a state expert)")
     parser.add_argument("--num-points", type=int, help="points per point cloud")
@@ -82,12 +82,17 @@ class MainJob:
         self.policy_modalities = ["state"] if args.modalities == ["state"] else args.modalities or policy["modalities"]
         self.modalities = [m for m in self.policy_modalities if m != "state"]
         self.num_points = args.num_points or env.get("num_points")
+        self.cameras, self.image_size = env.get("cameras"), env.get("image_size")
         self.workspace_box = (
             [args.workspace_box[:3], args.workspace_box[3:]] if args.workspace_box else env.get("workspace_box")
         )
         self.seed = self.train.get("seed", 0) if args.seed is None else args.seed
         self.eval_seed = self.eval.get("seed", _lerobot_eval_seed()) if args.seed is None else args.seed + EVAL_SEED_OFFSET
         self.steps = args.steps or self.train["steps"]
+
+    def crop_flags(self) -> list:
+        """`hemidiff-demos`'s point-cloud crop option, when the config or the command line sets one."""
+        return ["--workspace-box", *self.workspace_box[0], *self.workspace_box[1]] if self.workspace_box else []
 
     def sampler_overrides(self) -> dict:
         """Sampler fields of the policy config given on the command line (stored in the checkpoint by training;
@@ -144,9 +149,11 @@ def demo_command(job: MainJob, data: Path) -> list:
     ]
     if job.num_points:
         cmd += ["--num-points", job.num_points]
-    if job.workspace_box:
-        cmd += ["--workspace-box", *job.workspace_box[0], *job.workspace_box[1]]
-    return [*cmd, "--modalities", *job.modalities]
+    if job.cameras:
+        cmd += ["--cameras", *job.cameras]
+    if job.image_size:
+        cmd += ["--image-size", *job.image_size]
+    return [*cmd, *job.crop_flags(), "--modalities", *job.modalities]
 
 
 def train_command(job: MainJob, data: Path, train_dir: Path) -> list:
