@@ -191,9 +191,19 @@ def test_micro_end_to_end_and_resume(tmp_path):
     # the dropped point cloud is masked: no router weight on it in any chunk
     assert all(c[arm][1] == 0 for c in dropped["chunks"] for arm in ("left", "right"))
     hetero = results["heterogeneous"][task]
-    assert list(hetero) == ["rgb_expert", "hemidiff_router", "hemidiff_fixed", "feature_concat_paired"]
+    assert list(hetero) == ["rgb_expert", "hemidiff_router", "hemidiff_router_heldout", "hemidiff_fixed",
+                            "feature_concat_paired"]
     for row in hetero.values():
         assert row["n"] == 1 and row["env_modalities"] == ["rgb", "tactile"] and len(row["stage_per_episode"]) == 1
+    # the held-out router trains on other demos that carry the experts' (shared) statistics
+    data = work / "data"
+    assert json.loads((next(data.glob("hetero_heldout__*")) / "meta" / "stats.json").read_text()) == json.loads(
+        (next(data.glob("hetero_paired__*")) / "meta" / "stats.json").read_text())
+    routed = results["heterogeneous_router"][task]
+    assert list(routed) == ["hemidiff_router", "hemidiff_router_heldout"]
+    for trace in routed.values():
+        assert trace["expert_names"] == ["rgb", "tactile"]
+        assert sum(trace["router_weights_mean"]["left"].values()) == pytest.approx(1.0, abs=1e-4)
     report = (out / "claims.md").read_text()
     assert "## Heterogeneous data on LiftTray-v0" in report and "| HemiDiff: the same experts, fixed equal weights |" in report
     assert (
@@ -212,8 +222,8 @@ def test_micro_end_to_end_and_resume(tmp_path):
     trained = sorted((work / "train").rglob("model.safetensors"))
     stamps = [p.stat().st_mtime for p in trained]
     rerun = _run(work, out)
-    # 4 nominal + 2 robustness evaluations, 4 heterogeneous rows, 2 diagnostics
-    assert rerun.count("done, skipped") == 12 and "reproduce: report regenerated" in rerun
+    # 4 nominal + 2 robustness evaluations, 5 heterogeneous rows and 2 of their router traces, 2 diagnostics
+    assert rerun.count("done, skipped") == 15 and "reproduce: report regenerated" in rerun
     assert json.loads((out / "ledger.json").read_text())["cells"] == results["cells"]
     del results["robustness"]["hemidiff"][task]["modality_dropped"]
     (out / "ledger.json").write_text(json.dumps(results))
@@ -221,7 +231,7 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert (
         "hemidiff / LiftTray-v0 done, skipped" in log and "reproduce: hemidiff / LiftTray-v0 / modality_dropped" in log
     )
-    assert log.count("done, skipped") == 11  # the other cells
+    assert log.count("done, skipped") == 14  # the other cells
     assert [p.stat().st_mtime for p in trained] == stamps
     assert json.loads((out / "ledger.json").read_text())["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
 
@@ -240,7 +250,7 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert f"| LiftTray-v0 | easy | 2 | 2 x {micro_batch} |" in (out / "calibration.md").read_text()
     assert [p.stat().st_mtime for p in trained] == stamps
     assert {s["name"] for s in schema.load(out)["sections"]} == {"success", "calibration"}
-    assert _run(work, out).count("done, skipped") == 12
+    assert _run(work, out).count("done, skipped") == 15
     claims = (out / "claims.md").read_text()
     (out / "claims.md").unlink()
     _run(work, out, "--report-only")  # rebuilt from the files alone

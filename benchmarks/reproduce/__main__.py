@@ -285,6 +285,12 @@ def main(argv: list[str] | None = None) -> None:
                 lambda r=row: heterogeneous.evaluate_row(work, protocol, hetero["task"], setting_of(hetero["task"]), r),
                 ("heterogeneous",),
             )
+        for row in heterogeneous.ROUTED:
+            cell(
+                results.setdefault("heterogeneous_router", {}), [hetero["task"], row], hetero["task"],
+                lambda r=row: heterogeneous.router_weights(work, protocol, hetero["task"], setting_of(hetero["task"]), r),
+                ("heterogeneous",),
+            )
 
     if "hemidiff" in methods and "diagnostics" in args.stages:
         diag = protocol["diagnostics"]

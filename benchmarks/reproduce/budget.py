@@ -14,7 +14,7 @@ import re
 import time
 from pathlib import Path
 
-from . import cells
+from . import cells, heterogeneous
 from .methods import trained_by
 
 PROBE_DEMOS = 3
@@ -93,14 +93,15 @@ def project(protocol: dict, rates: dict[str, dict], methods: list[str], calibrat
     h = protocol.get("heterogeneous")
     if h and h["task"] in rates and "hemidiff" in methods:
         r, steps = rates[h["task"]], max(s["steps"] for s in grid)
-        demos = max(s["demos"] for s in grid)
-        rows.append({  # each expert and the router at the 3-expert HemiDiff rate: an upper bound
-            "stage": f"{h['task']}: heterogeneous data ({demos} + {demos // h['paired_ratio']} demos, 2 experts, "
-                     f"Feature Concat, router, 4 evaluations)",
-            "count": 4,
-            "seconds": (demos + demos // h["paired_ratio"]) * r["demo_s"] + 2 * _train_s(r, "hemidiff", steps)
-            + _train_s(r, "feature_concat", steps) + _train_s(r, "hemidiff", h["router_steps"])
-            + 4 * _eval_s(r, "hemidiff", episodes),
+        demos, evaluations = max(s["demos"] for s in grid), len(heterogeneous.ROWS)
+        paired = demos // h["paired_ratio"]
+        rows.append({  # each expert and each router at the 3-expert HemiDiff rate: an upper bound
+            "stage": f"{h['task']}: heterogeneous data ({demos} + 2 x {paired} demos, 2 experts, Feature Concat, "
+                     f"{len(heterogeneous.ROUTED)} routers, {evaluations} evaluations)",
+            "count": evaluations,
+            "seconds": (demos + 2 * paired) * r["demo_s"] + 2 * _train_s(r, "hemidiff", steps)
+            + _train_s(r, "feature_concat", steps) + len(heterogeneous.ROUTED) * _train_s(r, "hemidiff", h["router_steps"])
+            + evaluations * _eval_s(r, "hemidiff", episodes),
         })
     return [{**row, "seconds": round(row["seconds"])} for row in rows]
 

@@ -95,6 +95,19 @@ def paired(results: dict) -> list[dict]:
     return rows
 
 
+def heterogeneous_paired(rows: dict) -> list[dict]:
+    """Each composed row of the heterogeneous table against the RGB expert alone and against Feature Concat on the
+    paired demos, on the same seeds: the episodes only the composition solved, only the other, exact McNemar p."""
+    out = []
+    for name in ("hemidiff_router", "hemidiff_router_heldout", "hemidiff_fixed"):
+        for other in ("rgb_expert", "feature_concat_paired"):
+            a, b = rows.get(name), rows.get(other)
+            if a and b and a["seeds"] == b["seeds"]:
+                out.append({"row": name, "other": other, "n": a["n"],
+                            **mcnemar_exact(a["per_episode"], b["per_episode"])})
+    return out
+
+
 def _drop(nominal: dict | None, perturbed: dict | None) -> str:
     """Perturbed minus nominal success in points, and relative to nominal ("—" where either is missing)."""
     if not nominal or not perturbed:
@@ -177,16 +190,31 @@ def markdown(results: dict) -> str:
             "",
             (
                 f"RGB expert on the task's demos recorded with RGB only; tactile expert, router and Feature Concat on "
-                f"1/{p['heterogeneous']['paired_ratio']} as many other demos recorded with RGB and tactile. Stage "
-                "columns: share of episodes that reached at least that stage (the last is success)."
+                f"1/{p['heterogeneous']['paired_ratio']} as many other demos recorded with RGB and tactile (the paired "
+                "demos); the held-out router on as many paired demos again, which neither expert was trained on. Stage "
+                "columns: share of episodes that reached at least that stage (the last is success). Router weight: "
+                "the trained router's mean weight on the tactile expert over one episode from the diagnostics seed."
             ),
             "",
-            "| policy | success [95% CI] | " + " | ".join(f"stage >= {k}" for k in range(1, top + 1)) + " |",
-            "|---|---|" + "---|" * top,
+            "| policy | success [95% CI] | " + " | ".join(f"stage >= {k}" for k in range(1, top + 1))
+            + " | router weight on tactile, left / right (one episode) |",
+            "|---|---|" + "---|" * top + "---|",
         ]
+        routed = results.get("heterogeneous_router", {}).get(task, {})
         for name, r in rows.items():
             reach = [sum(x >= k for x in r["stage_per_episode"]) / r["n"] for k in range(1, top + 1)]
-            out.append(f"| {HETEROGENEOUS_ROWS[name]} | {_cell(r)} | " + " | ".join(f"{100 * x:.0f}%" for x in reach) + " |")
+            weights = routed[name]["router_weights_mean"] if name in routed else None
+            tactile = f"{weights['left']['tactile']:.2f} / {weights['right']['tactile']:.2f}" if weights else ""
+            out.append(
+                f"| {HETEROGENEOUS_ROWS[name]} | {_cell(r)} | " + " | ".join(f"{100 * x:.0f}%" for x in reach)
+                + f" | {tactile} |"
+            )
+        tests = heterogeneous_paired(rows)
+        if tests:
+            out += ["", "Paired on the same seeds (exact McNemar):", "",
+                    "| composed | vs | episodes | only composed | only other | p |", "|---|---|---|---|---|---|"]
+            out += [f"| {HETEROGENEOUS_ROWS[t['row']]} | {HETEROGENEOUS_ROWS[t['other']]} | {t['n']} | {t['a_only']} | "
+                    f"{t['b_only']} | {t['p_value']:.3g} |" for t in tests]
     pairs = paired(results)
     if pairs:
         out += [

@@ -55,6 +55,9 @@ SHARED_FIELDS = (
 )
 """Config fields every composed expert must share (windows, arm layout, noise schedule, U-Net, normalisation modes)."""
 
+UNSHARED_STATS_PATH = STATS_PATH.replace("stats.json", "stats.unshared.json")
+"""Where `--share-stats` keeps a dataset's own statistics (meta/stats.unshared.json)."""
+
 Stats = dict[str, dict[str, Tensor]]
 
 
@@ -283,7 +286,7 @@ def compose(
 def share_stats(roots: list[Path]) -> dict[str, dict]:
     """Write the aggregate of the datasets' statistics, guarded as HemiDiff's processor guards them (default
     `normalization_min_range`, `normalization_min_std`), into every dataset's meta/stats.json (each keeps its own keys;
-    the first original is kept as meta/stats.unshared.json). Returns the shared statistics."""
+    the first original is kept as UNSHARED_STATS_PATH). Returns the shared statistics."""
     if len(roots) < 2:
         raise ValueError(f"--share-stats needs at least two dataset roots, got {len(roots)}.")
     own = []
@@ -294,7 +297,7 @@ def share_stats(roots: list[Path]) -> dict[str, dict]:
         own.append(stats)
     shared = guard_stats(aggregate_stats(own), HemiDiffConfig.normalization_min_range, HemiDiffConfig.normalization_min_std)
     for root, stats in zip(map(Path, roots), own, strict=True):
-        backup = root / STATS_PATH.replace("stats.json", "stats.unshared.json")
+        backup = root / UNSHARED_STATS_PATH
         if not backup.exists():
             shutil.copyfile(root / STATS_PATH, backup)
         write_stats({key: shared[key] for key in stats}, root)
