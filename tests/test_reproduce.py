@@ -174,7 +174,8 @@ def test_micro_end_to_end_and_resume(tmp_path):
         assert (work / c["checkpoint"] / "model.safetensors").exists()
         dropped = results["robustness"][method][task]["modality_dropped"]
         assert dropped["n"] == 1 and "pointcloud" in dropped["env_modalities"]
-    assert results["cells"]["diffusion"][task]["env_modalities"] == ["rgb"]
+    for rgb_policy in ("diffusion", "act", "vqbet"):  # LeRobot's own, trained offline (no backbone download)
+        assert results["cells"][rgb_policy][task]["env_modalities"] == ["rgb"]
     assert results["cells"]["diffusion_blind"][task]["env_modalities"] == []
     # the single expert is the HemiDiff checkpoint with the other experts disabled, on an env that observes tactile
     expert = results["cells"]["expert_tactile"][task]
@@ -222,8 +223,8 @@ def test_micro_end_to_end_and_resume(tmp_path):
     trained = sorted((work / "train").rglob("model.safetensors"))
     stamps = [p.stat().st_mtime for p in trained]
     rerun = _run(work, out)
-    # 4 nominal + 2 robustness evaluations, 5 heterogeneous rows and 2 of their router traces, 2 diagnostics
-    assert rerun.count("done, skipped") == 15 and "reproduce: report regenerated" in rerun
+    # 6 nominal + 2 robustness evaluations, 5 heterogeneous rows and 2 of their router traces, 2 diagnostics
+    assert rerun.count("done, skipped") == 17 and "reproduce: report regenerated" in rerun
     assert json.loads((out / "ledger.json").read_text())["cells"] == results["cells"]
     del results["robustness"]["hemidiff"][task]["modality_dropped"]
     (out / "ledger.json").write_text(json.dumps(results))
@@ -231,7 +232,7 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert (
         "hemidiff / LiftTray-v0 done, skipped" in log and "reproduce: hemidiff / LiftTray-v0 / modality_dropped" in log
     )
-    assert log.count("done, skipped") == 14  # the other cells
+    assert log.count("done, skipped") == 16  # the other cells
     assert [p.stat().st_mtime for p in trained] == stamps
     assert json.loads((out / "ledger.json").read_text())["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
 
@@ -250,7 +251,7 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert f"| LiftTray-v0 | easy | 2 | 2 x {micro_batch} |" in (out / "calibration.md").read_text()
     assert [p.stat().st_mtime for p in trained] == stamps
     assert {s["name"] for s in schema.load(out)["sections"]} == {"success", "calibration"}
-    assert _run(work, out).count("done, skipped") == 15
+    assert _run(work, out).count("done, skipped") == 17
     claims = (out / "claims.md").read_text()
     (out / "claims.md").unlink()
     _run(work, out, "--report-only")  # rebuilt from the files alone

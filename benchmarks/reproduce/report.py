@@ -68,6 +68,19 @@ def targets(results: dict) -> list[dict]:
                     "holds": holds,
                 }
             )
+    for task, het in results.get("heterogeneous", {}).items():
+        composed = het.get("hemidiff_router")
+        for other in ("rgb_expert", "feature_concat_paired"):
+            reference = het.get(other)
+            rows.append(
+                {
+                    "target": f"{task}, heterogeneous data: HemiDiff (router trained on the paired demos) > "
+                    f"{HETEROGENEOUS_ROWS[other]}",
+                    "hemidiff": composed["success_rate"] if composed else None,
+                    "reference": reference["success_rate"] if reference else None,
+                    "holds": None if not composed or not reference else composed["success_rate"] > reference["success_rate"],
+                }
+            )
     return rows
 
 
@@ -252,13 +265,15 @@ def markdown(results: dict) -> str:
             "| task | case | episode success | router weights left | router weights right | expert cosine |",
             "|---|---|---|---|---|---|",
         ]
-        for task, cases in results.get("diagnostics", {}).items():
-            for case, d in cases.items():
-                fmt = lambda w: ", ".join(f"{k.replace('|', '/')} {v:.2f}" for k, v in w.items())  # a|b: a pair
-                out.append(
-                    f"| {task} | {case} | {d['success']} | {fmt(d['router_weights_mean']['left'])} | "
-                    f"{fmt(d['router_weights_mean']['right'])} | {fmt(d['expert_cosine_mean'])} |"
-                )
+        traced = [(task, case, d) for task, cases in results.get("diagnostics", {}).items() for case, d in cases.items()]
+        traced += [(task, f"heterogeneous: {row}", d)  # the composed RGB + tactile checkpoints' trained routers
+                   for task, rows in results.get("heterogeneous_router", {}).items() for row, d in rows.items()]
+        for task, case, d in traced:
+            fmt = lambda w: ", ".join(f"{k.replace('|', '/')} {v:.2f}" for k, v in w.items())  # a|b: a pair
+            out.append(
+                f"| {task} | {case} | {d['success']} | {fmt(d['router_weights_mean']['left'])} | "
+                f"{fmt(d['router_weights_mean']['right'])} | {fmt(d['expert_cosine_mean'])} |"
+            )
     out += [
         "",
         "## Plots",
