@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 from benchmarks import schema
 from benchmarks.reproduce import budget
 from benchmarks.reproduce.methods import eval_flags, modalities_of, trained_by
-from benchmarks.reproduce.report import markdown, paired, targets
+from benchmarks.reproduce.report import failed_modality_paired, heterogeneous_paired, markdown, paired, targets
 from benchmarks.reproduce.stats import mcnemar_exact, summarize, wilson
 
 
@@ -117,6 +117,29 @@ def test_report_flags_missed_targets():
         {"expert_rgb": 0.4, "feature_concat": 0.4, "hemidiff": 0.6}, {"feature_concat": 0.1, "hemidiff": 0.5}
     )
     assert all(r["holds"] for r in targets(good)) and "falls short" not in markdown(good)
+
+
+def test_report_tests_failed_modality_losses_and_heterogeneous_rows_on_the_same_seeds():
+    results = _synthetic({"expert_rgb": 0.5, "feature_concat": 0.5, "hemidiff": 0.8}, {})
+    task, seeds = results["tasks"][0], list(range(100000, 100010))
+    row = lambda wins: {**summarize(wins), "per_episode": wins, "seeds": seeds, "stage_per_episode": [4 * w for w in wins]}
+    nominal, perturbed = [True] * 8 + [False] * 2, [False] * 4 + [True] * 4 + [False] * 2
+    results["cells"]["hemidiff"][task] = row(nominal)
+    results["robustness"] = {"hemidiff": {task: {"modality_dropped": row(perturbed)}}}
+    lost = failed_modality_paired(results)
+    assert [(t["method"], t["a_only"], t["b_only"]) for t in lost] == [("hemidiff", 4, 0)]
+    assert lost[0]["p_value"] == pytest.approx(0.125)  # 4 discordant, all one way: 2 * 0.5**4
+    results["heterogeneous"] = {task: {"rgb_expert": row([True] * 6 + [False] * 4),
+                                       "hemidiff_router": row([True] * 2 + [False] * 8),
+                                       "feature_concat_paired": row([False] * 10)}}
+    tests = heterogeneous_paired(results["heterogeneous"][task])
+    assert [(t["row"], t["other"], t["a_only"], t["b_only"]) for t in tests] == [
+        ("hemidiff_router", "rgb_expert", 0, 4), ("hemidiff_router", "feature_concat_paired", 2, 0)]
+    verdicts = {r["target"]: r["holds"] for r in targets(results) if "heterogeneous" in r["target"]}
+    assert list(verdicts.values()) == [False, True]  # below the RGB expert, above Feature Concat
+    report = markdown(results)
+    assert "| LiftTray-v0 | modality_dropped | HemiDiff (full) | 10 | 4 | 0 | 0.125 |" in report
+    assert "heterogeneous data: HemiDiff (router trained on the paired demos) > RGB expert alone" in report
 
 
 def test_report_pairs_hemidiff_with_the_best_single_expert_and_feature_concat_on_the_same_seeds():

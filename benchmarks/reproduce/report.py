@@ -115,9 +115,24 @@ def heterogeneous_paired(rows: dict) -> list[dict]:
     for name in ("hemidiff_router", "hemidiff_router_heldout", "hemidiff_fixed"):
         for other in ("rgb_expert", "feature_concat_paired"):
             a, b = rows.get(name), rows.get(other)
-            if a and b and a["seeds"] == b["seeds"]:
+            if a and b and a.get("seeds") and a["seeds"] == b.get("seeds"):
                 out.append({"row": name, "other": other, "n": a["n"],
                             **mcnemar_exact(a["per_episode"], b["per_episode"])})
+    return out
+
+
+def failed_modality_paired(results: dict) -> list[dict]:
+    """Per failed-modality perturbation and method, nominal against perturbed on the same seeds: the episodes lost,
+    those gained, and the exact McNemar p (is the loss more than noise?)."""
+    out, rob = [], results["protocol_settings"]["robustness"]
+    for pert in rob["failed_modality"]:
+        for task in rob["tasks"]:
+            for m in ("hemidiff", "feature_concat"):
+                nominal = results["cells"].get(m, {}).get(task)
+                perturbed = results.get("robustness", {}).get(m, {}).get(task, {}).get(pert)
+                if nominal and perturbed and nominal.get("seeds") and nominal["seeds"] == perturbed.get("seeds"):
+                    test = mcnemar_exact(nominal["per_episode"], perturbed["per_episode"])
+                    out.append({"task": task, "perturbation": pert, "method": m, "n": nominal["n"], **test})
     return out
 
 
@@ -254,6 +269,13 @@ def markdown(results: dict) -> str:
             "## Where HemiDiff falls short (diagnostics, no tuning)",
             "",
             "These targets are not met (or not measured): " + "; ".join(missed) + ".",
+            "",
+            "Nominal against each failed modality on the same seeds (exact McNemar; lost: solved nominally only):",
+            "",
+            "| task | perturbation | method | episodes | lost | gained | p |",
+            "|---|---|---|---|---|---|---|",
+            *(f"| {t['task']} | {t['perturbation']} | {METHODS[t['method']].label} | {t['n']} | {t['a_only']} | "
+              f"{t['b_only']} | {t['p_value']:.3g} |" for t in failed_modality_paired(results)),
             "",
             (
                 "Training length and data per task are in the settings table above. Router weights: mean per arm "
