@@ -234,7 +234,8 @@ def test_micro_end_to_end_and_resume(tmp_path):
         "| DP (LeRobot diffusion, RGB) | 0% [0, 79] (n=1) |" in report
         or "| DP (LeRobot diffusion, RGB) | 100%" in report
     )
-    assert report.count("| HemiDiff (full) |") == 3  # success table, robustness table and its change from nominal
+    # rows of the success table, the robustness table and its change from nominal
+    assert sum(line.startswith("| HemiDiff (full) |") for line in report.splitlines()) == 3
     assert "## Targets" in report
     shared = schema.load(out)  # the shared-schema summary beside the ledger
     assert shared["suite"] == "reproduce/micro" and [s["name"] for s in shared["sections"]] == ["success"]
