@@ -32,7 +32,12 @@ ROWS = {
 }
 """Row name -> label, in table order."""
 ROUTED = ("hemidiff_router", "hemidiff_router_heldout")
-"""The rows whose router was trained (their weights over one episode go next to the table)."""
+"""The rows whose router was trained (their weights over one episode go next to the table); the first is the paper's
+procedure, the router trained on the paired demos."""
+COMPOSED = (*ROUTED, "hemidiff_fixed")
+"""The rows that compose the two experts."""
+REFERENCES = ("rgb_expert", "feature_concat_paired")
+"""What the composed rows are compared with on the same seeds."""
 
 
 def checkpoints(

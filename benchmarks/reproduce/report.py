@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 
-from .heterogeneous import ROWS as HETEROGENEOUS_ROWS
+from .heterogeneous import COMPOSED as HETEROGENEOUS_COMPOSED, REFERENCES as HETEROGENEOUS_REFERENCES
+from .heterogeneous import ROUTED as HETEROGENEOUS_ROUTED, ROWS as HETEROGENEOUS_ROWS
 from .methods import METHODS, SINGLE_EXPERTS
 from .stats import mcnemar_exact
 
@@ -25,6 +26,19 @@ def mean_success(results: dict, method: str) -> float | None:
     cells = results["cells"].get(method, {})
     rates = [cells[t]["success_rate"] for t in results["tasks"] if t in cells]
     return sum(rates) / len(rates) if rates and len(rates) == len(results["tasks"]) else None
+
+
+def _failed_modality_cells(results: dict) -> dict[tuple[str, str], dict[str, tuple[dict, dict]]]:
+    """(task, failed-modality perturbation) -> method -> (nominal cell, perturbed cell), for HemiDiff and Feature
+    Concat where both cells exist."""
+    rob, settings = results.get("robustness", {}), results["protocol_settings"]["robustness"]
+    out = {}
+    for pert in settings["failed_modality"]:
+        for task in settings["tasks"]:
+            pairs = {m: (results["cells"].get(m, {}).get(task), rob.get(m, {}).get(task, {}).get(pert))
+                     for m in ("hemidiff", "feature_concat")}
+            out[(task, pert)] = {m: pair for m, pair in pairs.items() if all(pair)}
+    return out
 
 
 def targets(results: dict) -> list[dict]:
@@ -49,28 +63,22 @@ def targets(results: dict) -> list[dict]:
             "holds": None if hemi is None or concat is None else hemi >= concat + TARGETS["over_feature_concat"],
         },
     ]
-    rob = results.get("robustness", {})
-    for pert in results["protocol_settings"]["robustness"]["failed_modality"]:
-        for task in results["protocol_settings"]["robustness"]["tasks"]:
-            loss = {}
-            for m in ("hemidiff", "feature_concat"):
-                nominal, perturbed = results["cells"].get(m, {}).get(task), rob.get(m, {}).get(task, {}).get(pert)
-                if nominal and perturbed:
-                    loss[m] = nominal["success_rate"] - perturbed["success_rate"]
-            holds = None
-            if len(loss) == 2:
-                holds = loss["hemidiff"] <= TARGETS["failed_modality_loss_ratio"] * max(loss["feature_concat"], 0.0)
-            rows.append(
-                {
-                    "target": f"{task}, {pert}: HemiDiff loss <= half of Feature Concat's loss",
-                    "hemidiff": loss.get("hemidiff"),
-                    "reference": loss.get("feature_concat"),
-                    "holds": holds,
-                }
-            )
+    for (task, pert), pairs in _failed_modality_cells(results).items():
+        loss = {m: nominal["success_rate"] - perturbed["success_rate"] for m, (nominal, perturbed) in pairs.items()}
+        holds = None
+        if len(loss) == 2:
+            holds = loss["hemidiff"] <= TARGETS["failed_modality_loss_ratio"] * max(loss["feature_concat"], 0.0)
+        rows.append(
+            {
+                "target": f"{task}, {pert}: HemiDiff loss <= half of Feature Concat's loss",
+                "hemidiff": loss.get("hemidiff"),
+                "reference": loss.get("feature_concat"),
+                "holds": holds,
+            }
+        )
     for task, het in results.get("heterogeneous", {}).items():
-        composed = het.get("hemidiff_router")
-        for other in ("rgb_expert", "feature_concat_paired"):
+        composed = het.get(HETEROGENEOUS_ROUTED[0])
+        for other in HETEROGENEOUS_REFERENCES:
             reference = het.get(other)
             rows.append(
                 {
@@ -112,8 +120,8 @@ def heterogeneous_paired(rows: dict) -> list[dict]:
     """Each composed row of the heterogeneous table against the RGB expert alone and against Feature Concat on the
     paired demos, on the same seeds: the episodes only the composition solved, only the other, exact McNemar p."""
     out = []
-    for name in ("hemidiff_router", "hemidiff_router_heldout", "hemidiff_fixed"):
-        for other in ("rgb_expert", "feature_concat_paired"):
+    for name in HETEROGENEOUS_COMPOSED:
+        for other in HETEROGENEOUS_REFERENCES:
             a, b = rows.get(name), rows.get(other)
             if a and b and a.get("seeds") and a["seeds"] == b.get("seeds"):
                 out.append({"row": name, "other": other, "n": a["n"],
@@ -124,15 +132,12 @@ def heterogeneous_paired(rows: dict) -> list[dict]:
 def failed_modality_paired(results: dict) -> list[dict]:
     """Per failed-modality perturbation and method, nominal against perturbed on the same seeds: the episodes lost,
     those gained, and the exact McNemar p (is the loss more than noise?)."""
-    out, rob = [], results["protocol_settings"]["robustness"]
-    for pert in rob["failed_modality"]:
-        for task in rob["tasks"]:
-            for m in ("hemidiff", "feature_concat"):
-                nominal = results["cells"].get(m, {}).get(task)
-                perturbed = results.get("robustness", {}).get(m, {}).get(task, {}).get(pert)
-                if nominal and perturbed and nominal.get("seeds") and nominal["seeds"] == perturbed.get("seeds"):
-                    test = mcnemar_exact(nominal["per_episode"], perturbed["per_episode"])
-                    out.append({"task": task, "perturbation": pert, "method": m, "n": nominal["n"], **test})
+    out = []
+    for (task, pert), pairs in _failed_modality_cells(results).items():
+        for m, (nominal, perturbed) in pairs.items():
+            if nominal.get("seeds") and nominal["seeds"] == perturbed.get("seeds"):
+                test = mcnemar_exact(nominal["per_episode"], perturbed["per_episode"])
+                out.append({"task": task, "perturbation": pert, "method": m, "n": nominal["n"], **test})
     return out
 
 
