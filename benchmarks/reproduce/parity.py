@@ -1,0 +1,217 @@
+"""Expert parity: HemiDiff's single RGB expert against LeRobot `diffusion` with the same camera, over training seeds.
+
+    .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --seeds 0 1 2 --jobs 2
+    .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --variants hemidiff_rgb_no_ema --seeds 0
+    .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --report-only
+
+Every variant trains with `lerobot-train` on the protocol's calibrated setting of its first task (difficulty, demos,
+steps; the same `hemidiff-demos` dataset as the runner's cells) with `--seed=<seed>`, and is evaluated by lerobot-eval
+on the protocol's fixed evaluation seeds. A HemiDiff variant is one RGB expert with LeRobot diffusion's random crop,
+trained alone, evaluated unguided (`coordination_lambda=0`: the DP analog); an ablation variant changes one thing of
+it. The spread between training seeds says how large a gap must be before it means anything; variants are compared
+with LeRobot diffusion on the same training seed and evaluation seeds (exact McNemar, per seed and pooled over seeds).
+Resumable: a (variant, seed) cell in parity.json is never redone. Writes parity.json and parity.md under
+benchmarks/results/reproduce/<protocol>/ after every cell.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+from .. import provenance
+from . import cells
+from .stats import mcnemar_exact, summarize
+
+RGB_EXPERT = [{"name": "rgb", "modality": "rgb", "crop_shape": [44, 60]}]
+"""HemiDiff's single RGB expert, with the crop the protocol gives LeRobot diffusion (`configs/reproduce/*/diffusion.json`)."""
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One row: a policy type trained with the protocol's config for it plus `flags`, evaluated with `eval_flags`."""
+
+    label: str
+    policy_type: str
+    flags: tuple[str, ...] = ()
+    eval_flags: tuple[str, ...] = ()
+
+
+def _hemidiff(label: str, *flags: str) -> Variant:
+    return Variant(label, "hemidiff", (f"--policy.experts={json.dumps(RGB_EXPERT)}", *flags),
+                   ("--policy.coordination_lambda=0",))
+
+
+VARIANTS: dict[str, Variant] = {
+    "diffusion": Variant("LeRobot diffusion, RGB (the reference)", "diffusion"),
+    "hemidiff_rgb": _hemidiff("HemiDiff, one RGB expert trained alone"),
+    "hemidiff_rgb_no_ema": _hemidiff("HemiDiff RGB expert, no EMA", "--policy.use_ema=false"),
+}
+"""Variant name -> definition, in table order; the first is the reference every other is paired with."""
+REFERENCE = next(iter(VARIANTS))
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--protocol", default="cpu", help="a protocol name (benchmarks/protocols) or JSON path")
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["diffusion", "hemidiff_rgb"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds (`--seed`)")
+    parser.add_argument("--jobs", type=int, default=1, help="trainings and evaluations run at once")
+    parser.add_argument("--report-only", action="store_true", help="rebuild parity.md from parity.json, run nothing")
+    parser.add_argument("--workdir", type=Path, help="datasets, checkpoints, logs (default runs/reproduce/<protocol>)")
+    parser.add_argument("--results", type=Path, help="results folder (default benchmarks/results/reproduce/<protocol>)")
+    return parser.parse_args(argv)
+
+
+def setting(protocol: dict, results: Path) -> tuple[str, dict]:
+    """The protocol's first task and its calibrated setting (difficulty, demos, steps), else the protocol default."""
+    task = protocol["tasks"][0]
+    chosen = json.loads((results / "calibration.json").read_text())["chosen"] if (results / "calibration.json").exists() else {}
+    if task in chosen:
+        return task, {k: chosen[task][k] for k in ("difficulty", "demos", "steps")}
+    return task, {"difficulty": protocol["difficulty"], "demos": protocol["demos"], "steps": protocol["steps"]}
+
+
+def train_flags(protocol: dict, variant: Variant, seed: int, demos: int) -> list[str]:
+    """lerobot-train flags of a variant: the runner's flags for its policy type (LeRobot diffusion reads the state
+    and the protocol's cameras), the variant's own, the seed and the demos used."""
+    base = "diffusion" if variant.policy_type == "diffusion" else "hemidiff"
+    flags = cells.policy_flags(protocol, base, 0) if base == "diffusion" else [
+        f"--config_path={cells.config_path(protocol, 'hemidiff')}"
+    ]
+    return [*flags, *variant.flags, f"--seed={seed}", f"--dataset.episodes=[{','.join(map(str, range(demos)))}]"]
+
+
+def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict, commit: str) -> dict:
+    """Train (resuming) and evaluate one (variant, seed); its per-episode outcomes, times and provenance."""
+    variant = VARIANTS[name]
+    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    data = cells.demos(work, protocol, task, s["difficulty"], s["demos"])
+    out = work / "parity" / f"{name}__seed{seed}__{task}__{s['difficulty']}_{s['demos']}demos_{s['steps']}steps"
+    checkpoint, seconds = cells.lerobot_train(
+        work, protocol, out, s["steps"], train_flags(protocol, variant, seed, s["demos"]), data
+    )
+    result = cells.run_eval(
+        work, protocol, task, checkpoint, s["difficulty"], protocol["eval"]["episodes"],
+        label=f"parity_{name}_seed{seed}", flags=list(variant.eval_flags),
+        modalities=("rgb",) if variant.policy_type == "diffusion" else tuple(protocol["sensors"]["modalities"]),
+    )
+    return {**result, "train_seconds": seconds, "setting": s, "task": task, "git_commit": commit,
+            "started_at": started, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "load_average": [round(x, 2) for x in os.getloadavg()]}
+
+
+def markdown(ledger: dict) -> str:
+    """The parity report: success per variant and seed, the spread over seeds, and each variant paired with the
+    reference on the same training seed and evaluation seeds."""
+    cells_ = ledger["cells"]
+    seeds = sorted({int(k) for v in cells_.values() for k in v})
+    lines = [
+        "# Expert parity: HemiDiff's RGB expert against LeRobot diffusion-RGB",
+        "",
+        f"Protocol `{ledger['protocol']}`, {ledger.get('task')} {ledger.get('setting')}; every variant on the same "
+        "demos, steps, batch and random crop [44, 60]; evaluated on the protocol's fixed seeds. Generated from "
+        "parity.json (`python -m benchmarks.reproduce.parity --report-only`).",
+        "",
+        "| variant | " + " | ".join(f"seed {s}" for s in seeds) + " | mean | min-max |",
+        "|---|" + "---|" * (len(seeds) + 2),
+    ]
+    for name, per_seed in cells_.items():
+        counts = [per_seed[str(s)]["successes"] if str(s) in per_seed else None for s in seeds]
+        done = [c for c in counts if c is not None]
+        n = next(iter(per_seed.values()))["n"]
+        mean = f"{sum(done) / len(done) / n:.0%}" if done else "-"
+        spread = f"{min(done)}-{max(done)}/{n}" if done else "-"
+        label = VARIANTS[name].label if name in VARIANTS else name
+        lines.append(f"| {label} | " + " | ".join("-" if c is None else f"{c}/{n}" for c in counts)
+                     + f" | {mean} | {spread} |")
+    lines += ["", f"Paired with `{REFERENCE}` on the same training seed (exact McNemar: episodes only the variant "
+              "solves / only the reference solves, p); pooled = every seed's episodes together.", "",
+              "| variant | " + " | ".join(f"seed {s}" for s in seeds) + " | pooled |", "|---|" + "---|" * (len(seeds) + 1)]
+    ref = cells_.get(REFERENCE, {})
+    for name, per_seed in cells_.items():
+        if name == REFERENCE:
+            continue
+        row, a_all, b_all = [], [], []
+        for s in seeds:
+            a, b = per_seed.get(str(s)), ref.get(str(s))
+            if a is None or b is None:
+                row.append("-")
+                continue
+            t = mcnemar_exact(a["per_episode"], b["per_episode"])
+            row.append(f"{t['a_only']} / {t['b_only']}, p={t['p_value']:.2g}")
+            a_all += a["per_episode"]
+            b_all += b["per_episode"]
+        pooled = mcnemar_exact(a_all, b_all) if a_all else None
+        pooled_text = f"{sum(a_all)} vs {sum(b_all)} of {len(a_all)}: {pooled['a_only']} / {pooled['b_only']}, p={pooled['p_value']:.2g}" if pooled else "-"
+        lines.append(f"| {VARIANTS.get(name, Variant(name, '')).label} | " + " | ".join(row) + f" | {pooled_text} |")
+    lines += ["", "Between training seeds of one variant, on the same evaluation seeds:", ""]
+    for name, per_seed in cells_.items():
+        done = sorted(per_seed, key=int)
+        pairs = [(x, y) for i, x in enumerate(done) for y in done[i + 1:]]
+        tests = [f"seed {x} vs {y}: {t['a_only']} / {t['b_only']}, p={t['p_value']:.2g}" for x, y in pairs
+                 for t in [mcnemar_exact(per_seed[x]["per_episode"], per_seed[y]["per_episode"])]]
+        if tests:
+            lines.append(f"- {name}: " + "; ".join(tests))
+    commits = sorted({c.get("git_commit") or "?" for v in cells_.values() for c in v.values()})
+    lines += ["", f"Cells trained and evaluated at commits {', '.join(commits)} (each cell's commit, start and end "
+              "time and load average are in parity.json)."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    run = provenance.start("reproduce.parity", argv or [])
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    if args.jobs > 1:
+        os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.jobs)))
+    path = cells.ROOT / "benchmarks" / "protocols" / f"{args.protocol}.json" if "/" not in args.protocol else Path(args.protocol)
+    protocol, name = json.loads(path.read_text()), path.stem
+    out = args.results or cells.ROOT / "benchmarks" / "results" / "reproduce" / name
+    work = (args.workdir or Path("runs/reproduce") / name).resolve()
+    ledger_path = out / "parity.json"
+    ledger = json.loads(ledger_path.read_text()) if ledger_path.exists() else {"protocol": name, "cells": {}}
+    if args.report_only:
+        (out / "parity.md").write_text(markdown(ledger))
+        return
+    task, s = setting(protocol, out)
+    ledger.update(task=task, setting=s)
+    lock = threading.Lock()
+
+    def save(message: str) -> None:
+        with lock:
+            ledger["provenance"] = run.finish()
+            ordered = {k: ledger["cells"][k] for k in VARIANTS if k in ledger["cells"]}
+            ledger["cells"] = ordered | {k: v for k, v in ledger["cells"].items() if k not in ordered}
+            out.mkdir(parents=True, exist_ok=True)
+            ledger_path.write_text(json.dumps(ledger, indent=2) + "\n")
+            (out / "parity.md").write_text(markdown(ledger))
+            print(f"parity: {message}", flush=True)
+
+    todo = [(v, seed) for seed in args.seeds for v in args.variants
+            if ledger["cells"].get(v, {}).get(str(seed), {}).get("setting") != s]
+    cells.demos(work, protocol, task, s["difficulty"], s["demos"])
+
+    def complete(v: str, seed: int) -> None:
+        try:
+            result = run_cell(work, protocol, v, seed, task, s, run.commit)
+        except RuntimeError as err:
+            print(f"parity: {v} seed {seed} FAILED: {err}", flush=True)
+            return
+        with lock:
+            ledger["cells"].setdefault(v, {})[str(seed)] = result
+        save(f"{v} seed {seed}: {result['successes']}/{result['n']}")
+
+    with ThreadPoolExecutor(max(1, args.jobs)) as pool:
+        list(pool.map(lambda c: complete(*c), todo))
+    save("report regenerated")
+
+
+if __name__ == "__main__":
+    main()
