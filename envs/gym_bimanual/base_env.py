@@ -1,11 +1,13 @@
 """Base Gymnasium environment shared by the four bimanual tasks.
 
-A task subclasses :class:`BimanualEnv` and implements four hooks: ``_add_objects(spec)`` (edit the scene
-before compilation), ``_reset_objects(rng)`` (randomise object poses in ``self.data``), ``_evaluate()`` (a
-:class:`TaskStatus`) and ``privileged_state()`` (object poses for scripted experts). The pieces the tasks share
-are helpers here: free bodies (``add_free_body``, ``add_object_box``, ``_sample_planar_pose``, ``_place_free_body``), the target disc
-(``add_target_disc``, ``_place_target``, ``target_pos``), the stage ladder (``stage_ladder``), reach shaping
-(``_reach_progress``) and the fall check (``_fell``).
+A task subclasses :class:`BimanualEnv` (or :class:`PlacingEnv`, for a task that ends by placing an object on the
+target disc) and implements four hooks: ``_add_objects(spec)`` (edit the scene before compilation),
+``_reset_objects(rng)`` (randomise object poses in ``self.data``), ``_evaluate()`` (a :class:`TaskStatus`) and
+``privileged_state()`` (object poses for scripted experts); its difficulty dataclass extends :class:`Difficulty`
+(or :class:`PlacingDifficulty`). The pieces the tasks share are helpers here: free bodies (``add_free_body``,
+``add_object_box``, ``_spawn``), the target disc (``add_target_disc``, ``_place_target``, ``target_pos``), grasp
+and touch tests (``_arm_grasps``, ``_arm_touches``), the stage ladder (``stage_ladder``, ``_ladder_status``),
+shaping (``closeness``, ``_reach_progress``) and the fall check (``_fell``).
 
 Control: an action is a 14-D vector of absolute joint-position targets (``robot`` module layout). Values outside
 the joint limits (gripper outside [0, 1]) are clipped to them; a non-finite entry raises ``ValueError`` naming the
@@ -23,6 +25,7 @@ next one; 1.0 once success has held for ``hold_steps``.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -51,6 +54,8 @@ SETTLE_STEPS = 100
 """Physics steps run at reset so objects settle on the table before the first observation."""
 LIFTED = 0.04
 """Height (m) above its resting height at which an object counts as lifted."""
+RESTING = 0.005
+"""Height (m) above its resting height below which an object counts as resting on the table."""
 OBJECT_FRICTION = (1.0, 0.005, 0.0001)
 """Sliding, torsional and rolling friction of the graspable objects' geoms."""
 TARGET_BODY = "target"
@@ -77,7 +82,30 @@ class TaskStatus:
     """Additional ``info`` entries (e.g. ``relative_pose_error``)."""
 
 
-def resolve_difficulty(presets: dict[str, Any], difficulty: str | dict) -> Any:
+@dataclass(frozen=True)
+class Difficulty:
+    """The difficulty field every task has; a task's difficulty dataclass extends it."""
+
+    hold_steps: int = 3
+    """Consecutive control steps the success condition must hold."""
+
+
+@dataclass(frozen=True)
+class PlacingDifficulty(Difficulty):
+    """The difficulty fields of a :class:`PlacingEnv` task."""
+
+    place_on_target: bool = False
+    """Whether success needs the object placed on the target (stage 4) rather than just reaching stage 3."""
+    target_tolerance: float = 0.05
+    """Largest xy distance (m) of the object's centre from the target centre that counts as placed."""
+
+
+def closeness(distance):
+    """Shaping progress ``exp(-5 d)`` toward a goal ``d`` metres away: 1 at the goal, 0.37 at 20 cm."""
+    return np.exp(-5.0 * distance)
+
+
+def resolve_difficulty(presets: dict[str, Difficulty], difficulty: str | dict) -> Difficulty:
     """A preset name (``easy``/``medium``/``hard``) or a dict of field overrides on top of ``easy``."""
     if isinstance(difficulty, str):
         if difficulty not in presets:
@@ -101,7 +129,7 @@ class BimanualEnv(gym.Env):
     num_stages: int = 1
     main_body: str = ""
     """The task's main object (the default body of the ``push`` perturbation)."""
-    difficulty_presets: ClassVar[dict[str, Any]] = {}
+    difficulty_presets: ClassVar[dict[str, Difficulty]] = {}
 
     def __init__(
         self,
@@ -238,7 +266,8 @@ class BimanualEnv(gym.Env):
 
     def _tcp_pose(self, data: mujoco.MjData, arm: str) -> np.ndarray:
         site = robot.TCP_SITES[arm]
-        return pose(mujoco_utils.get_site_xmat(self.model, data, site), mujoco_utils.get_site_xpos(self.model, data, site))
+        rotation = mujoco_utils.get_site_xmat(self.model, data, site)
+        return pose(rotation, mujoco_utils.get_site_xpos(self.model, data, site))
 
     def camera_geometry(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         """Per observed camera at the current state: OpenCV intrinsics K (3, 3) at ``image_size`` and the
@@ -305,6 +334,13 @@ class BimanualEnv(gym.Env):
         """Set body ``name``'s free joint to position ``(x, y, z)`` and heading ``yaw`` (rad) about world z."""
         mujoco_utils.set_joint_qpos(self.model, self.data, f"{name}/free", [xy[0], xy[1], z, *quat_from_yaw(yaw)])
 
+    def _spawn(self, rng: np.random.Generator, name: str, centre, xy_range, yaw_range_deg: float, z: float):
+        """Place body ``name`` at a random planar pose (``_sample_planar_pose``) at height ``z``; returns the
+        ``(xy, yaw)`` drawn."""
+        xy, yaw = self._sample_planar_pose(rng, centre, xy_range, yaw_range_deg)
+        self._place_free_body(name, xy, z, yaw)
+        return xy, yaw
+
     def _place_target(self, xy) -> None:
         """Move the target disc's centre to ``xy`` on the table."""
         mujoco_utils.set_mocap_pos(self.model, self.data, TARGET_BODY, [xy[0], xy[1], TARGET_HALF_THICKNESS])
@@ -322,11 +358,21 @@ class BimanualEnv(gym.Env):
                 return stage, float(progress)
         raise ValueError("no rung of the stage ladder holds: the last rung must have condition True")
 
+    def _ladder_status(
+        self, *rungs: tuple[bool, int, float], failed: bool, extra: dict[str, Any], success: bool | None = None
+    ) -> TaskStatus:
+        """The :class:`TaskStatus` of the ``stage_ladder`` rung that holds; ``success`` defaults to being at the
+        last stage (``num_stages``)."""
+        stage, progress = self.stage_ladder(*rungs)
+        if success is None:
+            success = stage == self.num_stages
+        return TaskStatus(stage=stage, success=success, progress=progress, failed=failed, extra=extra)
+
     def _reach_progress(self, *targets: tuple[str, np.ndarray]) -> float:
-        """Shaping toward grasps: ``exp(-5 d)`` with ``d`` the mean distance (m) of each ``(arm, point)``'s TCP
-        from its point."""
+        """Shaping toward grasps: ``closeness`` of the mean distance (m) of each ``(arm, point)``'s TCP from its
+        point."""
         reach = [np.linalg.norm(self.tcp_pose(arm)[:3, 3] - point) for arm, point in targets]
-        return float(np.exp(-5.0 * np.mean(reach)))
+        return float(closeness(np.mean(reach)))
 
     def _fell(self, *bodies: str) -> bool:
         """Whether any of ``bodies`` has dropped below ``FALL_HEIGHT`` (off the table)."""
@@ -347,10 +393,18 @@ class BimanualEnv(gym.Env):
         ids = {self.names.body_name2id[b] for b in bodies}
         return {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in ids}
 
+    def _finger_touches(self, arm: str, object_geoms: set[int]) -> Iterator[bool]:
+        """Per finger of ``arm`` (lazily): whether it touches ``object_geoms``."""
+        fingers = [b for b in robot.FINGER_BODIES if b.startswith(f"{arm}/")]
+        return (self._geoms_touch(self._finger_geoms[f], object_geoms) for f in fingers)
+
     def _arm_grasps(self, arm: str, object_geoms: set[int]) -> bool:
         """Whether both fingers of ``arm`` touch ``object_geoms``."""
-        fingers = [b for b in robot.FINGER_BODIES if b.startswith(f"{arm}/")]
-        return all(self._geoms_touch(self._finger_geoms[f], object_geoms) for f in fingers)
+        return all(self._finger_touches(arm, object_geoms))
+
+    def _arm_touches(self, arm: str, object_geoms: set[int]) -> bool:
+        """Whether either finger of ``arm`` touches ``object_geoms``."""
+        return any(self._finger_touches(arm, object_geoms))
 
     # ----------------------------------------------------------------------------------------- gym API
     def _validate_action(self, action) -> np.ndarray:
@@ -430,7 +484,9 @@ class BimanualEnv(gym.Env):
             return None
         if self._renderer is None:
             if CameraRig is None:
-                raise ImportError(f"render() needs gym_bimanual.sensors, which failed to import ({_SENSOR_IMPORT_ERROR})")
+                raise ImportError(
+                    f"render() needs gym_bimanual.sensors, which failed to import ({_SENSOR_IMPORT_ERROR})"
+                )
             self._renderer = CameraRig(self.model, (), self.render_size)
         return self._renderer.render_view(self.data, constants.RENDER_CAMERA)
 
@@ -441,3 +497,42 @@ class BimanualEnv(gym.Env):
         if self.sensors is not None:
             self.sensors.close()
             self.sensors = None
+
+
+class PlacingEnv(BimanualEnv):
+    """A task whose stage 3 is a goal reached with an object held (the bar handed over, the cube retrieved) and
+    whose stage 4, with the difficulty's ``place_on_target``, rests that object on the target disc: its centre
+    within ``target_tolerance`` of the target's in xy, its bottom less than ``RESTING`` above the table. Success is
+    the stage-3 goal on the current state, or with ``place_on_target`` the object placed. ``info`` has
+    ``target_error``, the xy distance (m) of the object's centre from the target's."""
+
+    @property
+    def num_stages(self) -> int:
+        return 4 if self.difficulty.place_on_target else 3
+
+    def _placing_status(
+        self,
+        *rungs: tuple[bool, int, float],
+        reached_now: bool,
+        reached: bool,
+        position: np.ndarray,
+        height: float,
+        failed: bool,
+        extra: dict[str, Any],
+        placeable: bool = True,
+    ) -> TaskStatus:
+        """Status from the ladder's rungs for stages 2 .. 0 under the two placing rungs: ``reached_now`` (the
+        stage-3 goal holds now), ``reached`` (it held at some step of this episode), the object's ``position``
+        (world xy first) and ``height`` of its bottom above the table, and ``placeable`` (the task's further
+        conditions for counting as placed)."""
+        d = self.difficulty
+        target_error = float(np.linalg.norm(position[:2] - self.target_pos()[:2]))
+        placed = reached and target_error <= d.target_tolerance and height < RESTING and placeable
+        return self._ladder_status(
+            (d.place_on_target and placed, 4, 0.0),
+            (reached, 3, closeness(target_error)),
+            *rungs,
+            failed=failed,
+            extra={"target_error": target_error, **extra},
+            success=placed if d.place_on_target else reached_now,
+        )

@@ -40,8 +40,7 @@ ASSETS_DIR = os.path.join(importlib.util.find_spec("robosuite_models").submodule
 ARM_XML = os.path.join(ASSETS_DIR, "robots", "vx300s", "robot.xml")
 GRIPPER_XML = os.path.join(ASSETS_DIR, "grippers", "aloha_gripper.xml")
 
-JOINT_NAMES = ARM_JOINT_NAMES
-ARM_JOINTS = {arm: tuple(f"{arm}/{j}" for j in JOINT_NAMES) for arm in ARMS}
+ARM_JOINTS = {arm: tuple(f"{arm}/{j}" for j in ARM_JOINT_NAMES) for arm in ARMS}
 """Full joint names per arm, in action order."""
 FINGER_JOINTS = {arm: (f"{arm}/left_finger", f"{arm}/right_finger") for arm in ARMS}
 """The two slide joints of each gripper (driven together by the normalised gripper command)."""

@@ -130,7 +130,7 @@ def test_mjcf_with_meshes_reduces_to_a_self_contained_kinematic_description(tmp_
     data = mujoco.MjData(model)
     q = random_joints(1, seed=3)[0]
     for arm, dims in (("left", DEFAULT_LEFT_ARM.joint_dims), ("right", DEFAULT_RIGHT_ARM.joint_dims)):
-        for name, value in zip(robot.JOINT_NAMES, q[list(dims)]):
+        for name, value in zip(robot.ARM_JOINT_NAMES, q[list(dims)]):
             data.qpos[model.joint(f"{arm}/{name}").qposadr[0]] = float(value)
     mujoco.mj_kinematics(model, data)
     T_left, T_right = kinematics(q)

@@ -75,8 +75,8 @@ def voxel_thin(xyz: np.ndarray, limit: int) -> np.ndarray:
     """Sorted indices of one point per occupied voxel (a deterministic pick), at most ``limit`` of them.
 
     The voxel edge starts at ``1.2 * sqrt(area / limit)`` (``area``: the product of the two largest extents, as for
-    points on surfaces, with a margin for what is not flat) and grows until no more than ``limit`` voxels are occupied (a stride thins any excess left
-    after four rounds)."""
+    points on surfaces, with a margin for what is not flat) and grows until no more than ``limit`` voxels are
+    occupied (a stride thins any excess left after four rounds)."""
     if len(xyz) <= limit:
         return np.arange(len(xyz))
     origin = xyz.min(axis=0)

@@ -28,7 +28,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import LIFTED, BimanualEnv, TaskStatus
+from gym_bimanual.base_env import LIFTED, PlacingDifficulty, PlacingEnv, TaskStatus
 from gym_bimanual.geometry import tilt_deg
 
 BAR_BODY = "bar"
@@ -43,37 +43,34 @@ TARGET_CENTRE = (0.15, 0.0)
 
 
 @dataclass(frozen=True)
-class HandoverDifficulty:
-    """Stages, randomisation ranges and tolerances of Handover."""
+class HandoverDifficulty(PlacingDifficulty):
+    """Randomisation ranges of Handover (stages, target tolerance and ``hold_steps`` from
+    :class:`PlacingDifficulty`)."""
 
-    place_on_target: bool = False
-    """Whether success needs the bar placed on the target (stage 4) rather than just handed over."""
     bar_xy_range: tuple[float, float] = (0.03, 0.04)
     """Half-range (m) of the bar centre's x and y around ``BAR_CENTRE``."""
     bar_yaw_range_deg: float = 5.0
     """Half-range (degrees) of the bar's yaw."""
     target_xy_range: tuple[float, float] = (0.02, 0.03)
     """Half-range (m) of the target's x and y around ``TARGET_CENTRE``."""
-    target_tolerance: float = 0.05
-    """Largest xy distance (m) of the bar centre from the target centre that counts as placed."""
-    hold_steps: int = 3
-    """Consecutive control steps the success condition must hold."""
 
 
-class HandoverEnv(BimanualEnv):
+class HandoverEnv(PlacingEnv):
     """Left arm picks the bar, hands it to the right arm, which (from medium on) places it on the target."""
 
     main_body = BAR_BODY
     task_description = "Pick up the bar with the left arm, hand it to the right arm and place it on the target."
     difficulty_presets: ClassVar[dict] = {
         "easy": HandoverDifficulty(),
-        "medium": HandoverDifficulty(True, (0.04, 0.06), 15.0, (0.03, 0.05), 0.04, 3),
-        "hard": HandoverDifficulty(True, (0.05, 0.08), 25.0, (0.04, 0.07), 0.025, 5),
+        "medium": HandoverDifficulty(
+            place_on_target=True, bar_xy_range=(0.04, 0.06), bar_yaw_range_deg=15.0, target_xy_range=(0.03, 0.05),
+            target_tolerance=0.04, hold_steps=3,
+        ),
+        "hard": HandoverDifficulty(
+            place_on_target=True, bar_xy_range=(0.05, 0.08), bar_yaw_range_deg=25.0, target_xy_range=(0.04, 0.07),
+            target_tolerance=0.025, hold_steps=5,
+        ),
     }
-
-    @property
-    def num_stages(self) -> int:
-        return 4 if self.difficulty.place_on_target else 3
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
         bar = self.add_free_body(spec, BAR_BODY)
@@ -82,8 +79,7 @@ class HandoverEnv(BimanualEnv):
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
-        xy, yaw = self._sample_planar_pose(rng, BAR_CENTRE, d.bar_xy_range, d.bar_yaw_range_deg)
-        self._place_free_body(BAR_BODY, xy, BAR_HALF[2], yaw)
+        self._spawn(rng, BAR_BODY, BAR_CENTRE, d.bar_xy_range, d.bar_yaw_range_deg, BAR_HALF[2])
         self._place_target(self._sample_xy(rng, TARGET_CENTRE, d.target_xy_range))
         self._bar_geoms = self._body_geoms(BAR_BODY)
         self._handed_over = False
@@ -93,38 +89,24 @@ class HandoverEnv(BimanualEnv):
         return {"bar_pose": self.body_pose(BAR_BODY), "target_pos": self.target_pos()}
 
     def _evaluate(self) -> TaskStatus:
-        d = self.difficulty
         pose = self.body_pose(BAR_BODY)
         height = pose[2] - BAR_HALF[2]
         left = self._arm_grasps("left", self._bar_geoms)
         right = self._arm_grasps("right", self._bar_geoms)
-        left_touch = any(
-            self._geoms_touch(self._finger_geoms[f], self._bar_geoms)
-            for f in ("left/left_finger_link", "left/right_finger_link")
-        )
+        left_touch = self._arm_touches("left", self._bar_geoms)
         lifted = height > LIFTED
-        if right and lifted and not left_touch:
+        handed_over_now = right and lifted and not left_touch
+        if handed_over_now:
             self._handed_over = True
-        target_error = float(np.linalg.norm(pose[:2] - self.target_pos()[:2]))
-        placed = (
-            self._handed_over
-            and target_error <= d.target_tolerance
-            and height < 0.005
-            and tilt_deg(pose[3:]) < 15.0
-            and not left_touch
-        )
-        stage, progress = self.stage_ladder(
-            (d.place_on_target and placed, 4, 0.0),
-            (self._handed_over, 3, np.exp(-5.0 * target_error)),
+        return self._placing_status(
             (left and right, 2, 0.5),
             (left and lifted, 1, 0.5 * float(right)),
             (True, 0, self._reach_progress(("left", pose[:3]))),
-        )
-        success = stage == self.num_stages and (d.place_on_target or (right and lifted and not left_touch))
-        return TaskStatus(
-            stage=stage,
-            success=success,
-            progress=progress,
+            reached_now=handed_over_now,
+            reached=self._handed_over,
+            position=pose,
+            height=height,
+            placeable=tilt_deg(pose[3:]) < 15.0 and not left_touch,
             failed=self._fell(BAR_BODY),
-            extra={"target_error": target_error, "handed_over": self._handed_over},
+            extra={"handed_over": self._handed_over},
         )

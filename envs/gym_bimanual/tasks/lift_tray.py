@@ -27,7 +27,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import BimanualEnv, TaskStatus
+from gym_bimanual.base_env import BimanualEnv, Difficulty, TaskStatus
 from gym_bimanual.geometry import tilt_deg
 
 TRAY_BODY = "tray"
@@ -41,8 +41,8 @@ POST_GEOMS = {"left": "tray/left_post", "right": "tray/right_post"}
 
 
 @dataclass(frozen=True)
-class LiftTrayDifficulty:
-    """Randomisation ranges and tolerances of LiftTray."""
+class LiftTrayDifficulty(Difficulty):
+    """Randomisation ranges and tolerances of LiftTray (``hold_steps`` from :class:`Difficulty`)."""
 
     xy_range: tuple[float, float] = (0.03, 0.04)
     """Half-range (m) of the tray centre's x and y around the table centre."""
@@ -52,8 +52,6 @@ class LiftTrayDifficulty:
     """Height (m) above the resting height the tray centre must reach."""
     max_tilt_deg: float = 10.0
     """Largest tilt (degrees) of the tray counted as level."""
-    hold_steps: int = 3
-    """Consecutive control steps the success condition must hold."""
 
 
 class LiftTrayEnv(BimanualEnv):
@@ -64,8 +62,12 @@ class LiftTrayEnv(BimanualEnv):
     num_stages = 3
     difficulty_presets: ClassVar[dict] = {
         "easy": LiftTrayDifficulty(),
-        "medium": LiftTrayDifficulty((0.05, 0.07), 15.0, 0.12, 6.0, 5),
-        "hard": LiftTrayDifficulty((0.08, 0.10), 25.0, 0.15, 4.0, 10),
+        "medium": LiftTrayDifficulty(
+            xy_range=(0.05, 0.07), yaw_range_deg=15.0, lift_height=0.12, max_tilt_deg=6.0, hold_steps=5
+        ),
+        "hard": LiftTrayDifficulty(
+            xy_range=(0.08, 0.10), yaw_range_deg=25.0, lift_height=0.15, max_tilt_deg=4.0, hold_steps=10
+        ),
     }
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
@@ -79,10 +81,7 @@ class LiftTrayEnv(BimanualEnv):
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
-        xy, yaw = self._sample_planar_pose(rng, (0.0, 0.0), d.xy_range, d.yaw_range_deg)
-        self._place_free_body(TRAY_BODY, xy, PLATE_HALF[2], yaw)
-        self._rest_z = PLATE_HALF[2]
-        self._tray_geoms = self._body_geoms(TRAY_BODY)
+        self._spawn(rng, TRAY_BODY, (0.0, 0.0), d.xy_range, d.yaw_range_deg, PLATE_HALF[2])
         self._post_geoms = {arm: {self.model.geom(g).id} for arm, g in POST_GEOMS.items()}
 
     def privileged_state(self) -> dict[str, np.ndarray]:
@@ -97,21 +96,17 @@ class LiftTrayEnv(BimanualEnv):
     def _evaluate(self) -> TaskStatus:
         d = self.difficulty
         pose = self.body_pose(TRAY_BODY)
-        height = pose[2] - self._rest_z
+        height = pose[2] - PLATE_HALF[2]
         tilt = tilt_deg(pose[3:])
         level = tilt <= d.max_tilt_deg
         grasped = all(self._arm_grasps(arm, self._post_geoms[arm]) for arm in ("left", "right"))
         half = 0.5 * d.lift_height
-        stage, progress = self.stage_ladder(
+        handles = ((arm, self.data.geom(POST_GEOMS[arm]).xpos) for arm in ("left", "right"))
+        return self._ladder_status(
             (grasped and height >= d.lift_height and level, 3, 0.0),
             (grasped and height >= half, 2, (height - half) / half),
             (grasped, 1, height / half),
-            (True, 0, self._reach_progress(*((arm, self.data.geom(POST_GEOMS[arm]).xpos) for arm in ("left", "right")))),
-        )
-        return TaskStatus(
-            stage=stage,
-            success=stage == 3,
-            progress=progress,
+            (True, 0, self._reach_progress(*handles)),
             failed=self._fell(TRAY_BODY),
             extra={"tray_height": float(height), "tray_tilt_deg": float(tilt)},
         )

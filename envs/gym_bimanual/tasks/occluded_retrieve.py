@@ -33,7 +33,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import LIFTED, BimanualEnv, TaskStatus
+from gym_bimanual.base_env import LIFTED, PlacingDifficulty, PlacingEnv, TaskStatus
 from gym_bimanual.geometry import quat_from_yaw, quat_to_mat
 
 CUBE_BODY, OCCLUDER_BODY = "cube", "occluder"
@@ -54,11 +54,10 @@ TARGET_XY_RANGE = (0.03, 0.04)
 
 
 @dataclass(frozen=True)
-class OccludedRetrieveDifficulty:
-    """Stages, randomisation ranges and tolerances of OccludedRetrieve."""
+class OccludedRetrieveDifficulty(PlacingDifficulty):
+    """Randomisation ranges and retrieve height of OccludedRetrieve (stages, target tolerance and ``hold_steps``
+    from :class:`PlacingDifficulty`)."""
 
-    place_on_target: bool = False
-    """Whether success needs the cube placed on the target (stage 4) rather than just retrieved."""
     occluder_xy_range: tuple[float, float] = (0.02, 0.03)
     """Half-range (m) of the occluder's x and y around ``OCCLUDER_CENTRE``."""
     occluder_yaw_range_deg: float = 5.0
@@ -67,26 +66,24 @@ class OccludedRetrieveDifficulty:
     """Half-range (m) of the cube's x and y offset from the centre of the hood."""
     retrieve_height: float = 0.08
     """Height (m) of the cube's bottom above the table that counts as retrieved."""
-    target_tolerance: float = 0.05
-    """Largest xy distance (m) of the cube from the target centre that counts as placed."""
-    hold_steps: int = 3
-    """Consecutive control steps the success condition must hold."""
 
 
-class OccludedRetrieveEnv(BimanualEnv):
+class OccludedRetrieveEnv(PlacingEnv):
     """Left arm lifts the occluder away, right arm retrieves the hidden cube."""
 
     main_body = CUBE_BODY
     task_description = "Lift the occluder away with the left arm and retrieve the hidden cube with the right arm."
     difficulty_presets: ClassVar[dict] = {
         "easy": OccludedRetrieveDifficulty(),
-        "medium": OccludedRetrieveDifficulty(True, (0.03, 0.05), 10.0, 0.02, 0.1, 0.04, 3),
-        "hard": OccludedRetrieveDifficulty(True, (0.04, 0.07), 20.0, 0.03, 0.12, 0.025, 5),
+        "medium": OccludedRetrieveDifficulty(
+            place_on_target=True, occluder_xy_range=(0.03, 0.05), occluder_yaw_range_deg=10.0, cube_offset_range=0.02,
+            retrieve_height=0.1, target_tolerance=0.04, hold_steps=3,
+        ),
+        "hard": OccludedRetrieveDifficulty(
+            place_on_target=True, occluder_xy_range=(0.04, 0.07), occluder_yaw_range_deg=20.0, cube_offset_range=0.03,
+            retrieve_height=0.12, target_tolerance=0.025, hold_steps=5,
+        ),
     }
-
-    @property
-    def num_stages(self) -> int:
-        return 4 if self.difficulty.place_on_target else 3
 
     def _add_objects(self, spec: mujoco.MjSpec) -> None:
         cube = self.add_free_body(spec, CUBE_BODY)
@@ -107,8 +104,9 @@ class OccludedRetrieveEnv(BimanualEnv):
 
     def _reset_objects(self, rng: np.random.Generator) -> None:
         d = self.difficulty
-        xy, yaw = self._sample_planar_pose(rng, OCCLUDER_CENTRE, d.occluder_xy_range, d.occluder_yaw_range_deg)
-        self._place_free_body(OCCLUDER_BODY, xy, HOOD_HALF[2], yaw)
+        xy, yaw = self._spawn(
+            rng, OCCLUDER_BODY, OCCLUDER_CENTRE, d.occluder_xy_range, d.occluder_yaw_range_deg, HOOD_HALF[2]
+        )
         offset = quat_to_mat(quat_from_yaw(yaw))[:2, :2] @ (rng.uniform(-1, 1, 2) * d.cube_offset_range)
         cube_yaw = yaw + np.deg2rad(rng.uniform(-10.0, 10.0))
         self._place_free_body(CUBE_BODY, xy + offset, CUBE_HALF, cube_yaw)
@@ -133,21 +131,16 @@ class OccludedRetrieveEnv(BimanualEnv):
         occluder_held = occluder_lifted and self._arm_grasps("left", self._geoms[OCCLUDER_BODY])
         cube_grasped = self._arm_grasps("right", self._geoms[CUBE_BODY])
         height = cube[2] - CUBE_HALF
-        target_error = float(np.linalg.norm(cube[:2] - self.target_pos()[:2]))
         retrieved_now = cube_grasped and height >= d.retrieve_height
         self._retrieved |= retrieved_now
-        placed = self._retrieved and target_error <= d.target_tolerance and height < 0.005
-        stage, progress = self.stage_ladder(
-            (d.place_on_target and placed, 4, 0.0),
-            (self._retrieved, 3, np.exp(-5.0 * target_error)),
+        return self._placing_status(
             (cube_grasped, 2, np.clip(height / d.retrieve_height, 0.0, 1.0)),
             (occluder_held, 1, self._reach_progress(("right", cube[:3]))),
             (True, 0, self._reach_progress(("left", self.data.geom("occluder/handle").xpos))),
-        )
-        return TaskStatus(
-            stage=stage,
-            success=placed if d.place_on_target else retrieved_now,
-            progress=progress,
+            reached_now=retrieved_now,
+            reached=self._retrieved,
+            position=cube,
+            height=height,
             failed=self._fell(CUBE_BODY, OCCLUDER_BODY),
-            extra={"target_error": target_error, "cube_height": float(height)},
+            extra={"cube_height": float(height)},
         )

@@ -30,7 +30,7 @@ from typing import ClassVar
 import mujoco
 import numpy as np
 
-from gym_bimanual.base_env import LIFTED, BimanualEnv, TaskStatus
+from gym_bimanual.base_env import LIFTED, BimanualEnv, Difficulty, TaskStatus, closeness
 
 PEG_BODY, SOCKET_BODY = "peg", "socket"
 PEG_HALF = (0.07, 0.011, 0.011)
@@ -44,8 +44,8 @@ SOCKET_CENTRE, PEG_CENTRE = (-0.2, 0.0), (0.2, 0.0)
 
 
 @dataclass(frozen=True)
-class PegInHoleDifficulty:
-    """Tolerances and randomisation ranges of PegInHole."""
+class PegInHoleDifficulty(Difficulty):
+    """Tolerances and randomisation ranges of PegInHole (``hold_steps`` from :class:`Difficulty`)."""
 
     clearance: float = 0.004
     """Gap (m) between the peg and the socket wall on each side."""
@@ -55,8 +55,6 @@ class PegInHoleDifficulty:
     """Half-range (m) of both objects' x and y around their mean spawn positions."""
     yaw_range_deg: float = 5.0
     """Half-range (degrees) of both objects' yaw."""
-    hold_steps: int = 3
-    """Consecutive control steps the success condition must hold."""
 
 
 class PegInHoleEnv(BimanualEnv):
@@ -67,8 +65,12 @@ class PegInHoleEnv(BimanualEnv):
     num_stages = 4
     difficulty_presets: ClassVar[dict] = {
         "easy": PegInHoleDifficulty(),
-        "medium": PegInHoleDifficulty(0.0025, 0.035, (0.03, 0.05), 10.0, 3),
-        "hard": PegInHoleDifficulty(0.0015, 0.045, (0.04, 0.07), 20.0, 5),
+        "medium": PegInHoleDifficulty(
+            clearance=0.0025, insert_depth=0.035, xy_range=(0.03, 0.05), yaw_range_deg=10.0, hold_steps=3
+        ),
+        "hard": PegInHoleDifficulty(
+            clearance=0.0015, insert_depth=0.045, xy_range=(0.04, 0.07), yaw_range_deg=20.0, hold_steps=5
+        ),
     }
 
     @property
@@ -93,8 +95,7 @@ class PegInHoleEnv(BimanualEnv):
         d = self.difficulty
         self._rest = {SOCKET_BODY: self.hole_half + WALL, PEG_BODY: PEG_HALF[2]}
         for body, centre in ((SOCKET_BODY, SOCKET_CENTRE), (PEG_BODY, PEG_CENTRE)):
-            xy, yaw = self._sample_planar_pose(rng, centre, d.xy_range, d.yaw_range_deg)
-            self._place_free_body(body, xy, self._rest[body], yaw)
+            self._spawn(rng, body, centre, d.xy_range, d.yaw_range_deg, self._rest[body])
         self._geoms = {b: self._body_geoms(b) for b in (PEG_BODY, SOCKET_BODY)}
 
     def privileged_state(self) -> dict[str, np.ndarray]:
@@ -127,17 +128,12 @@ class PegInHoleEnv(BimanualEnv):
         goal_error = float(np.linalg.norm([max(0.0, d.insert_depth - depth), *local[1:]]))
         inside = depth >= d.insert_depth and np.all(np.abs(local[1:]) < self.hole_half) and angle < 10.0
         aligned = -0.03 < depth and lateral < 1.5 * self.hole_half and angle < 10.0
-        stage, progress = self.stage_ladder(
+        return self._ladder_status(
             (socket_held and inside, 4, 0.0),
             (socket_held and peg_held and aligned, 3, np.clip(depth / d.insert_depth, 0.0, 1.0)),
-            (socket_held and peg_held, 2, np.exp(-5.0 * goal_error)),
+            (socket_held and peg_held, 2, closeness(goal_error)),
             (socket_held, 1, float(self._arm_grasps("right", self._geoms[PEG_BODY])) * 0.5),
             (True, 0, self._reach_progress(("left", self.data.body(SOCKET_BODY).xpos))),
-        )
-        return TaskStatus(
-            stage=stage,
-            success=stage == 4,
-            progress=progress,
             failed=self._fell(PEG_BODY, SOCKET_BODY),
             extra={"relative_pose_error": goal_error, "insert_depth": float(depth)},
         )
