@@ -16,6 +16,10 @@ GRIPPER_INDICES = (6, 13)
 """Action / ``agent_pos`` dim of the left and right gripper (0 closed .. 1 open)."""
 ACTION_DIM = 14
 """ALOHA layout ``[L 6 joints, L gripper, R 6 joints, R gripper]``: the action and ``agent_pos`` size."""
+ARM_JOINT_DIMS = {arm: tuple(range(ACTION_DIM))[ARM_INDICES[arm]] for arm in ARMS}
+"""``ARM_INDICES`` as tuples of dims, base to wrist: left 0-5, right 7-12."""
+ARM_DIMS = {arm: (*ARM_JOINT_DIMS[arm], gripper) for arm, gripper in zip(ARMS, GRIPPER_INDICES, strict=True)}
+"""Action / ``agent_pos`` dims of each arm, its joints then its gripper: left 0-6, right 7-13."""
 STATE_NAMES = tuple(f"{arm}_{joint}" for arm in ARMS for joint in (*ARM_JOINT_NAMES, "gripper"))
 """Names of the 14 action / state dims, in order (LeRobot feature ``names``)."""
 

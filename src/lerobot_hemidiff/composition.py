@@ -19,13 +19,18 @@ def arm_masks(left_dims: list[int], right_dims: list[int], action_dim: int) -> T
     return masks
 
 
+def check_some_expert(available: Tensor, detail: str = ": nothing to compose") -> None:
+    """Raise a ValueError when a row of `available` (B, N) bool holds no expert; `detail` ends the message."""
+    if not bool(available.any(dim=-1).all()):
+        raise ValueError(f"Every expert is masked (missing, non-finite or disabled modality){detail}.")
+
+
 def renormalize(weights: Tensor, available: Tensor) -> Tensor:
     """Zero the weights of unavailable experts and renormalise each row to sum to 1.
 
     weights: (B, N) non-negative; available: (B, N) bool. Raises if a row has no available expert.
     """
-    if not bool(available.any(dim=-1).all()):
-        raise ValueError("Every expert is masked (missing, non-finite or disabled modality): nothing to compose.")
+    check_some_expert(available)
     kept = weights * available
     return kept / kept.sum(dim=-1, keepdim=True).clamp_min(torch.finfo(weights.dtype).tiny)
 

@@ -11,34 +11,24 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
+from gym_bimanual.constants import ARM_DIMS, ARM_JOINT_DIMS
 from lerobot.configs import NormalizationMode, PreTrainedConfig
-from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from .modalities import MODALITIES, check_feature_shape, expected_key, modality_keys, modality_of_key, sensor_modalities
+
 logger = logging.getLogger(__name__)
-
-MODALITIES = ("rgb", "pointcloud", "semantic", "tactile", "state", "concat")
-"""Expert modalities: `semantic` is the DINO/semantic point-feature slot, `concat` the Feature Concat baseline."""
-
-SENSOR_MODALITIES = ("rgb", "pointcloud", "semantic", "tactile")
-"""Modalities read from sensors, in the order experts are derived from the dataset's features."""
-
-DEFAULT_MODALITY_KEYS = {
-    "pointcloud": "observation.pointcloud",
-    "semantic": "observation.semantic",
-    "tactile": "observation.tactile",
-}
-"""Default observation key of each non-image modality (`rgb` reads every `observation.images.*`)."""
 
 ROUTER_MODES = ("asymmetric", "global", "uniform", "fixed")
 COORDINATION_MODES = ("time", "proprio")
+"""`coordination_mode` values: reference at the episode step since reset, or at the nearest demonstration state."""
 RGB_BACKBONES = ("resnet18", "resnet34", "resnet50", "resnet101", "resnet152")
 """`vision_backbone` values: torchvision ResNets (the spatial-softmax head reads their last feature map)."""
 NOISE_SCHEDULERS = ("DDPM", "DDIM", "DPMSolver")
+"""`noise_scheduler_type` values: diffusers' DDPM, DDIM and DPM-Solver++ (2nd-order multistep)."""
 PREDICTION_TYPES = ("epsilon", "sample")
 """`prediction_type` values: what every expert's U-Net predicts (the noise, or the clean action chunk)."""
-"""`noise_scheduler_type` values: diffusers' DDPM, DDIM and DPM-Solver++ (2nd-order multistep)."""
 
 
 @dataclass
@@ -143,9 +133,9 @@ class HemiDiffConfig(PreTrainedConfig):
 
     # --- Arms ---
     # Action dimensions of the left arm (joints and gripper): they define the mask M_L.
-    left_arm_dims: list[int] = field(default_factory=lambda: list(range(7)))
+    left_arm_dims: list[int] = field(default_factory=lambda: list(ARM_DIMS["left"]))
     # Action dimensions of the right arm (joints and gripper): they define the mask M_R.
-    right_arm_dims: list[int] = field(default_factory=lambda: list(range(7, 14)))
+    right_arm_dims: list[int] = field(default_factory=lambda: list(ARM_DIMS["right"]))
 
     # --- Router ---
     # asymmetric: per-arm softmax (the paper); global: one softmax for both arms (Eq. 3); uniform: equal fixed
@@ -181,9 +171,9 @@ class HemiDiffConfig(PreTrainedConfig):
     # Right arm's base body/link and TCP site/body/link in the robot description.
     right_arm_chain: tuple[str, str] = ("right/arm_mount", "right/tcp")
     # Action dims of the left arm's joints in chain order (grippers stay outside FK).
-    left_arm_joint_dims: list[int] = field(default_factory=lambda: list(range(6)))
+    left_arm_joint_dims: list[int] = field(default_factory=lambda: list(ARM_JOINT_DIMS["left"]))
     # Action dims of the right arm's joints in chain order.
-    right_arm_joint_dims: list[int] = field(default_factory=lambda: list(range(7, 13)))
+    right_arm_joint_dims: list[int] = field(default_factory=lambda: list(ARM_JOINT_DIMS["right"]))
 
     # --- U-Net (shared architecture of every expert; defaults sized for 2-core CPU training) ---
     # Channels of each U-Net stage (the paper's code uses (128, 256, 512)).
@@ -221,7 +211,7 @@ class HemiDiffConfig(PreTrainedConfig):
     clip_sample_range: float = 1.0
     # Mask padded actions (beyond an episode's end) out of every loss. Off, as in LeRobot's and the original
     # Diffusion Policy: the padding repeats the episode's last action, so the policy learns to hold its final pose
-    # (demos end at success; with the mask a policy lifted LiftTray's tray in 6/10 episodes but never held it).
+    # (the demonstrations end at success).
     do_mask_loss_for_padding: bool = False
 
     # --- EMA (Diffusion Policy's schedule) ---
@@ -265,8 +255,7 @@ class HemiDiffConfig(PreTrainedConfig):
                 f"(or `clip_sample` false), got {self.clip_sample_range}."
             )
         for spec in self.experts:
-            if spec.modality not in MODALITIES:
-                raise ValueError(f"Expert {spec.name!r}: unknown modality {spec.modality!r}; known: {MODALITIES}.")
+            _check_modality(spec)
             check_rules(spec, spec.value_rules(), owner=f"Expert {spec.name!r}: ")
         for modality in self.modalities:
             if modality not in MODALITIES:
@@ -358,42 +347,27 @@ class HemiDiffConfig(PreTrainedConfig):
     def action_dim(self) -> int:
         return self.action_feature.shape[0]
 
-    def modality_keys(self, modality: str) -> list[str]:
-        """Default observation keys of `modality` present in `input_features`."""
-        features = self.input_features or {}
-        if modality == "rgb":
-            return [k for k, ft in features.items() if ft.type is FeatureType.VISUAL]
-        if modality == "state":
-            return []
-        if modality == "concat":
-            return [k for m in SENSOR_MODALITIES for k in self.modality_keys(m)]
-        key = DEFAULT_MODALITY_KEYS[modality]
-        return [key] if key in features else []
-
-    def sensor_modalities(self) -> list[str]:
-        """The sensor modalities present in `input_features`, in `SENSOR_MODALITIES` order."""
-        return [m for m in SENSOR_MODALITIES if self.modality_keys(m)]
-
-    def describe_inputs(self) -> str:
+    def _describe_inputs(self) -> str:
         """What the dataset offers, for error messages: its modalities and observation keys."""
-        keys = list(self.input_features or {})
-        return f"the dataset has modalities {[*self.sensor_modalities(), 'state']} (observation keys {keys})"
+        modalities = [*sensor_modalities(self.input_features), "state"]
+        return f"the dataset has modalities {modalities} (observation keys {list(self.input_features or {})})"
 
     def derive_experts(self) -> list[ExpertSpec]:
         """The experts used when `experts` is empty: one per modality of `modalities` (empty: every sensor modality
         of the dataset), or one concat expert. A requested modality the dataset lacks raises; with nothing requested
         and no sensor modality in the dataset, one `state` expert is built and logged."""
         if self.feature_concat:
-            return [ExpertSpec(name="concat", modality="concat", input_keys=self.modality_keys("concat"))]
-        missing = [m for m in self.modalities if m != "state" and not self.modality_keys(m)]
+            keys = modality_keys("concat", self.input_features)
+            return [ExpertSpec(name="concat", modality="concat", input_keys=keys)]
+        missing = [m for m in self.modalities if m != "state" and not modality_keys(m, self.input_features)]
         if missing:
-            raise ValueError(f"`modalities` requests {missing}, which the dataset lacks: {self.describe_inputs()}.")
-        wanted = self.modalities or self.sensor_modalities()
+            raise ValueError(f"`modalities` requests {missing}, which the dataset lacks: {self._describe_inputs()}.")
+        wanted = self.modalities or sensor_modalities(self.input_features)
         if not wanted:
             logger.warning("HemiDiff: no modality requested and the dataset has no sensor modality (observation keys "
                            "%s): training one `state` expert.", list(self.input_features or {}))
             wanted = ["state"]
-        return [ExpertSpec(name=m, modality=m, input_keys=self.modality_keys(m)) for m in wanted]
+        return [ExpertSpec(name=m, modality=m, input_keys=modality_keys(m, self.input_features)) for m in wanted]
 
     def validate_features(self) -> None:
         """Check features, experts and arm layout; fill in default experts and keys. Raises ValueError naming the
@@ -417,7 +391,7 @@ class HemiDiffConfig(PreTrainedConfig):
             unknown = [m for m in self.train_experts if m not in {x for s in self.experts for x in (s.name, s.modality)}]
             if unknown:
                 raise ValueError(f"`train_experts` names unknown experts {unknown}; experts are "
-                                 f"{[s.name for s in self.experts]}; {self.describe_inputs()}.")
+                                 f"{[s.name for s in self.experts]}; {self._describe_inputs()}.")
             self.experts = [s for s in self.experts if s.name in self.train_experts or s.modality in self.train_experts]
         names = [s.name for s in self.experts]
         if len(set(names)) != len(names) or "router" in names:
@@ -428,7 +402,8 @@ class HemiDiffConfig(PreTrainedConfig):
         unknown = [m for m in self.disabled_modalities if m not in known]
         if unknown:
             raise ValueError(
-                f"`disabled_modalities` names unknown experts {unknown}; experts are {names}; {self.describe_inputs()}."
+                f"`disabled_modalities` names unknown experts {unknown}; experts are {names}; "
+                f"{self._describe_inputs()}."
             )
         if self.router_mode == "fixed" and len(self.router_fixed_weights) not in (len(names), 2 * len(names)):
             raise ValueError(
@@ -437,42 +412,52 @@ class HemiDiffConfig(PreTrainedConfig):
             )
 
     def _validate_arm_dims(self) -> None:
+        """The arms' dims partition the action dims, each arm non-empty (one kinematic chain per arm)."""
         dim = self.action_dim
         left, right = list(self.left_arm_dims), list(self.right_arm_dims)
+        flags = "--policy.left_arm_dims and --policy.right_arm_dims"
         if set(left) & set(right):
-            raise ValueError(f"`left_arm_dims` and `right_arm_dims` overlap on {sorted(set(left) & set(right))}.")
+            raise ValueError(f"`left_arm_dims` and `right_arm_dims` overlap on {sorted(set(left) & set(right))}: "
+                             f"set {flags} so that each action dim belongs to one arm.")
         if sorted(left + right) != list(range(dim)):
+            half = dim // 2
             raise ValueError(
                 f"`left_arm_dims` {left} and `right_arm_dims` {right} must partition the {dim} action dimensions "
-                "(grippers included)."
+                f"(grippers included): set {flags} to each arm's dims, e.g. --policy.left_arm_dims="
+                f"{_cli_list(range(half))} --policy.right_arm_dims={_cli_list(range(half, dim))}."
             )
+        for name, dims in (("left", left), ("right", right)):
+            if not dims:
+                raise ValueError(
+                    f"`{name}_arm_dims` is empty: HemiDiff needs two arms, each with its own kinematic chain in the "
+                    f"robot description; set {flags} to one non-empty group of the {dim} action dims per arm."
+                )
 
     def _validate_coordination_dims(self) -> None:
         for name, dims, arm in (("left", self.left_arm_joint_dims, self.left_arm_dims),
                                 ("right", self.right_arm_joint_dims, self.right_arm_dims)):
             if not set(dims) <= set(arm):
-                raise ValueError(f"`{name}_arm_joint_dims` {list(dims)} must lie in `{name}_arm_dims` {list(arm)}.")
+                raise ValueError(
+                    f"`{name}_arm_joint_dims` {list(dims)} must lie in `{name}_arm_dims` {list(arm)}: set "
+                    f"--policy.{name}_arm_joint_dims to that arm's joint dims, base to TCP of `{name}_arm_chain`."
+                )
 
     def _validate_expert(self, spec: ExpertSpec) -> None:
         features = self.input_features or {}
-        if spec.modality not in MODALITIES:
-            raise ValueError(f"Expert {spec.name!r}: unknown modality {spec.modality!r}; known: {MODALITIES}.")
+        _check_modality(spec)
         if spec.modality == "state":
             spec.input_keys = []
             return
         if not spec.input_keys:
-            spec.input_keys = self.modality_keys(spec.modality)
+            spec.input_keys = modality_keys(spec.modality, features)
         if not spec.input_keys:
-            expected = "observation.images.*" if spec.modality == "rgb" else DEFAULT_MODALITY_KEYS.get(
-                spec.modality, "observation.*"
-            )
             raise ValueError(
-                f"Expert {spec.name!r} ({spec.modality}) has no input: missing observation key {expected} "
-                f"(input features: {list(features)})."
+                f"Expert {spec.name!r} ({spec.modality}) has no input: missing observation key "
+                f"{expected_key(spec.modality)} (input features: {list(features)})."
             )
         for key in spec.input_keys:
             if key not in features:
-                raise ValueError(f"Expert {spec.name!r}: missing observation key {key!r}; {self.describe_inputs()}.")
+                raise ValueError(f"Expert {spec.name!r}: missing observation key {key!r}; {self._describe_inputs()}.")
             modality = spec.modality if spec.modality != "concat" else modality_of_key(key, features)
             check_feature_shape(key, features[key], modality)
         if spec.modality == "rgb":
@@ -481,24 +466,11 @@ class HemiDiffConfig(PreTrainedConfig):
                 raise ValueError(f"Expert {spec.name!r}: all cameras must share one shape, got {sorted(shapes)}.")
 
 
-def modality_of_key(key: str, features: dict[str, PolicyFeature]) -> str:
-    """The sensor modality an observation key belongs to."""
-    if features[key].type is FeatureType.VISUAL:
-        return "rgb"
-    for modality, default_key in DEFAULT_MODALITY_KEYS.items():
-        if key == default_key:
-            return modality
-    raise ValueError(f"Cannot tell the modality of observation key {key!r}; name it in an expert spec.")
+def _check_modality(spec: ExpertSpec) -> None:
+    if spec.modality not in MODALITIES:
+        raise ValueError(f"Expert {spec.name!r}: unknown modality {spec.modality!r}; known: {MODALITIES}.")
 
 
-def check_feature_shape(key: str, feature: PolicyFeature, modality: str) -> None:
-    """Raise a ValueError naming `key` when its shape does not fit `modality`."""
-    shape = tuple(feature.shape)
-    if modality == "rgb" and (len(shape) != 3 or shape[0] != 3):
-        raise ValueError(f"Image {key!r} must have shape (3, H, W), got {shape}.")
-    if modality == "pointcloud" and (len(shape) != 2 or shape[1] < 3):
-        raise ValueError(f"Point cloud {key!r} must have shape (N, 3 + C), got {shape}.")
-    if modality == "semantic" and (len(shape) != 2 or shape[1] < 4):
-        raise ValueError(f"Semantic point features {key!r} must have shape (N, 3 + K) with K >= 1, got {shape}.")
-    if modality == "tactile" and len(shape) != 3:
-        raise ValueError(f"Tactile {key!r} must have shape (H, W, pads) (channels last), got {shape}.")
+def _cli_list(values) -> str:
+    """A list of ints as a command-line value, e.g. `[0,1,2]`."""
+    return "[" + ",".join(map(str, values)) + "]"

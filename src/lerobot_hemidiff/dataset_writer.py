@@ -19,9 +19,9 @@ between LeRobot's save and the commit still records it.
 
 API: ``DemoWriter(root, repo_id, env)`` (features from the env's observation space, fps from its control rate),
 ``add_frame(obs, action, task)`` (a gym observation and the action taken from it), ``save_episode(info)``,
-``discard_episode(info)``, ``add_file(rel, write)``, ``finalize()``; ``num_episodes``, ``saved_info``, ``discarded_info``. The key mapping of
-``docs/interfaces.md`` is in ``features_for(observation_space)`` and ``frame_from(obs, action, task)``. Nothing is
-ever pushed to the Hub.
+``discard_episode(info)``, ``add_file(rel, write)``, ``finalize()``; ``num_episodes``, ``saved_info``,
+``discarded_info``. The key mapping of ``docs/interfaces.md`` is ``dataset_key`` (the LeRobot env config imports it),
+applied by ``features_for(observation_space)`` and ``frame_from(obs, action, task)``. Nothing is ever pushed to the Hub.
 """
 
 from __future__ import annotations
@@ -50,9 +50,19 @@ SNAPSHOT_DIR = "meta/hemidiff_last_good"
 SNAPSHOT_FILES = ("meta/info.json", "meta/stats.json", "meta/tasks.parquet")
 JOINT_NAMES = list(STATE_NAMES)
 """Names of the 14 state / action dimensions (ALOHA layout)."""
-NOT_SENSOR_KEYS = ("agent_pos", "environment_state", "pixels")
-"""Observation keys with their own dataset names; every other array key ``k`` (a sensor modality) is stored as
-``observation.k`` (per-camera dicts other than ``pixels`` are not stored)."""
+RENAMED_KEYS = {"agent_pos": OBS_STATE, "environment_state": OBS_ENV_STATE}
+"""Observation keys with dataset names of their own."""
+NOT_SENSOR_KEYS = (*RENAMED_KEYS, "pixels")
+"""Observation keys that are not sensor modalities; per-camera dicts other than ``pixels`` are not stored."""
+
+
+def dataset_key(env_key: str) -> str:
+    """The LeRobot dataset key of a ``gym_bimanual`` observation key (``docs/interfaces.md``): ``agent_pos`` ->
+    ``observation.state``, ``environment_state`` -> ``observation.environment_state``, ``pixels/<cam>`` (LeRobot's
+    flattened ``pixels[<cam>]``) -> ``observation.images.<cam>``, any other (sensor) key ``k`` -> ``observation.k``."""
+    if env_key.startswith("pixels/"):
+        return f"{OBS_IMAGES}.{env_key.removeprefix('pixels/')}"
+    return RENAMED_KEYS.get(env_key, f"{OBS_STR}.{env_key}")
 
 
 def features_for(observation_space) -> dict[str, dict]:
@@ -62,19 +72,21 @@ def features_for(observation_space) -> dict[str, dict]:
         raise ValueError(f"observation space has no 'agent_pos'; keys: {sorted(spaces)}")
     dim = spaces["agent_pos"].shape[0]
     names = JOINT_NAMES if dim == len(JOINT_NAMES) else None
-    features = {OBS_STATE: {"dtype": "float32", "shape": (dim,), "names": names}}
+    features = {dataset_key("agent_pos"): {"dtype": "float32", "shape": (dim,), "names": names}}
     if "environment_state" in spaces:
-        features[OBS_ENV_STATE] = {"dtype": "float32", "shape": spaces["environment_state"].shape, "names": names}
+        features[dataset_key("environment_state")] = {
+            "dtype": "float32", "shape": spaces["environment_state"].shape, "names": names,
+        }
     pixels = spaces["pixels"].spaces if "pixels" in spaces else {}
     for cam, space in pixels.items():
-        features[f"{OBS_IMAGES}.{cam}"] = {
+        features[dataset_key(f"pixels/{cam}")] = {
             "dtype": "image",
             "shape": space.shape,
             "names": ["height", "width", "channel"],
         }
     for key, space in spaces.items():
         if key not in NOT_SENSOR_KEYS and space.shape is not None:
-            features[f"{OBS_STR}.{key}"] = {
+            features[dataset_key(key)] = {
                 "dtype": "float32",
                 "shape": space.shape,
                 "names": None,
@@ -85,14 +97,14 @@ def features_for(observation_space) -> dict[str, dict]:
 
 def frame_from(obs: dict, action: np.ndarray, task: str) -> dict[str, Any]:
     """One LeRobot frame (dataset keys) from a gym observation and the action taken from it."""
-    frame: dict[str, Any] = {OBS_STATE: np.asarray(obs["agent_pos"], dtype=np.float32)}
+    frame: dict[str, Any] = {dataset_key("agent_pos"): np.asarray(obs["agent_pos"], dtype=np.float32)}
     if "environment_state" in obs:
-        frame[OBS_ENV_STATE] = np.asarray(obs["environment_state"], dtype=np.float32)
+        frame[dataset_key("environment_state")] = np.asarray(obs["environment_state"], dtype=np.float32)
     for cam, image in obs.get("pixels", {}).items():
-        frame[f"{OBS_IMAGES}.{cam}"] = image
+        frame[dataset_key(f"pixels/{cam}")] = image
     for key, value in obs.items():
         if key not in NOT_SENSOR_KEYS and not isinstance(value, dict):
-            frame[f"{OBS_STR}.{key}"] = np.asarray(value, dtype=np.float32)
+            frame[dataset_key(key)] = np.asarray(value, dtype=np.float32)
     frame[ACTION] = np.asarray(action, dtype=np.float32)
     frame["task"] = task
     return frame

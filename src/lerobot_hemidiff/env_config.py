@@ -5,7 +5,8 @@
 observation to exactly the dataset keys of ``docs/interfaces.md``: ``pixels[<cam>]`` ->
 ``observation.images.<cam>``, ``agent_pos`` -> ``observation.state``, and ``pointcloud`` / ``tactile`` /
 ``semantic`` -> ``observation.<key>`` (passed through as float tensors). ``features`` / ``features_map`` declare
-the same mapping for ``make_policy(env_cfg=...)``. With ``dino`` in ``modalities`` each env is wrapped in
+the same mapping (``dataset_writer.dataset_key``, the one the demonstrations were written with) for
+``make_policy(env_cfg=...)``. With ``dino`` in ``modalities`` each env is wrapped in
 ``lerobot_hemidiff.perception.dino.DinoPointFeatures``: ``semantic`` then comes from DINOv2 features through the
 training dataset's projection (``--env.dino_projection``) instead of the simulator's segmentation.
 
@@ -23,13 +24,9 @@ from gym_bimanual import constants
 from gym_bimanual.constants import ACTION_DIM
 from lerobot.configs import FeatureType, PolicyFeature
 from lerobot.envs.configs import EnvConfig
-from lerobot.utils.constants import (
-    ACTION,
-    OBS_ENV_STATE,
-    OBS_IMAGES,
-    OBS_STATE,
-    OBS_STR,
-)
+from lerobot.utils.constants import ACTION
+
+from lerobot_hemidiff.dataset_writer import dataset_key
 
 
 def _all_modalities() -> list[str]:
@@ -103,22 +100,18 @@ class BimanualEnvConfig(EnvConfig):
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(ACTION_DIM,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(ACTION_DIM,)),
         }
-        self.features_map = {ACTION: ACTION, "agent_pos": OBS_STATE}
         if self.environment_state:
             self.features["environment_state"] = PolicyFeature(type=FeatureType.ENV, shape=(ACTION_DIM,))
-            self.features_map["environment_state"] = OBS_ENV_STATE
         for name, space in observation_space(sensor_config).items():
             if name == "pixels":  # one image per camera
                 for cam, image in space.spaces.items():
                     self.features[f"pixels/{cam}"] = PolicyFeature(type=FeatureType.VISUAL, shape=image.shape)
-                    self.features_map[f"pixels/{cam}"] = f"{OBS_IMAGES}.{cam}"
             else:
                 self.features[name] = PolicyFeature(type=FeatureType.STATE, shape=space.shape)
-                self.features_map[name] = f"{OBS_STR}.{name}"
         if dino_channels is not None:
             shape = (self.num_points, 3 + dino_channels)
             self.features["semantic"] = PolicyFeature(type=FeatureType.STATE, shape=shape)
-            self.features_map["semantic"] = f"{OBS_STR}.semantic"
+        self.features_map = {key: ACTION if key == ACTION else dataset_key(key) for key in self.features}
 
     def _dino_channels(self) -> int | None:
         """C of the DINO projection when ``dino`` is observed (checks the projection is there), else None."""

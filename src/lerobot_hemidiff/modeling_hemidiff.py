@@ -7,9 +7,10 @@ optional guidance (the coordination energy), scheduler step (Eq. 12) -> postproc
 Training (one `lerobot-train` run): every expert learns from its own denoising loss on the shared noisy sample; the
 router learns from the loss of the composed noise with the experts' predictions and features detached, so no gradient
 crosses from one expert to another or from the router to an expert.
-"""
 
-from __future__ import annotations
+The module's annotations are evaluated at definition time (no `from __future__ import annotations`): LeRobot reads
+`inspect.signature(HemiDiffPolicy.__init__).parameters["config"].annotation` as a class.
+"""
 
 import copy
 import logging
@@ -24,7 +25,7 @@ from lerobot.utils.constants import ACTION, OBS_STATE
 from safetensors.torch import load_file
 from torch import Tensor, nn
 
-from .composition import arm_masks, compose_noise
+from .composition import arm_masks, check_some_expert, compose_noise
 from .configuration_hemidiff import HemiDiffConfig
 from .coordination import ArmChain, ChunkGuide, CoordinationGuidance
 from .ema import ema_decay, ema_update
@@ -251,10 +252,9 @@ class HemiDiffPolicy(PreTrainedPolicy):
     # ------------------------------------------------------------------ helpers
     def _check_observation(self, batch: dict[str, Tensor]) -> None:
         """Refuse an env observation (B, *shape) that cannot feed the trained policy: a key whose shape differs from
-        the training features or that is not floating point, or keys missing for every expert (a key only some
-        experts need masks those experts)."""
-        if OBS_STATE not in batch:
-            raise ValueError(f"Missing observation key {OBS_STATE!r}: every HemiDiff expert needs proprioception.")
+        the training features or that is not floating point, a non-finite `observation.state`, or keys missing for
+        every expert (a key only some experts need masks those experts). Called before the queues change."""
+        _require_state(batch)
         features = self.config.input_features
         for key in self._queues:
             if key == ACTION or key not in batch:
@@ -266,6 +266,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
             if not torch.is_floating_point(batch[key]):
                 raise ValueError(f"observation key {key!r} must be floating point as in training, "
                                  f"got {batch[key].dtype}.")
+        _check_finite_state(batch[OBS_STATE])
         experts = self.config.experts
         if not any(spec.modality == "concat" or all(k in batch for k in spec.input_keys) for spec in experts):
             missing = sorted({k for spec in experts for k in spec.input_keys if k not in batch})
@@ -273,14 +274,12 @@ class HemiDiffPolicy(PreTrainedPolicy):
                              f"{self.expert_names}); the env gives {sorted(batch)}.")
 
     def _check_state(self, batch: dict[str, Tensor]) -> None:
-        if OBS_STATE not in batch:
-            raise ValueError(f"Missing observation key {OBS_STATE!r}: every HemiDiff expert needs proprioception.")
-        state = batch[OBS_STATE]
+        """Refuse a batch (B, n_obs_steps, ...) whose `observation.state` is missing, mis-shaped or non-finite."""
+        state = _require_state(batch)
         expected = (self.config.n_obs_steps, *self.config.robot_state_feature.shape)
         if tuple(state.shape[1:]) != expected:
             raise ValueError(f"{OBS_STATE!r} must have shape (B, {', '.join(map(str, expected))}), got {tuple(state.shape)}.")
-        if not bool(torch.isfinite(state).all()):
-            raise ValueError(f"{OBS_STATE!r} contains NaN or infinite values.")
+        _check_finite_state(state)
 
     def _enabled_experts(self, device: torch.device) -> Tensor:
         disabled = set(self.config.disabled_modalities)
@@ -298,11 +297,9 @@ class HemiDiffPolicy(PreTrainedPolicy):
         return torch.where(dropped.any(dim=1, keepdim=True), dropped, available)
 
     def _warn_masked(self, available: Tensor) -> None:
-        if not bool(available.any(dim=1).all()):
-            raise ValueError(
-                f"Every expert is masked (missing, non-finite or disabled modality) for some sample; experts: "
-                f"{self.expert_names}, disabled: {self.config.disabled_modalities}."
-            )
+        check_some_expert(
+            available, f" for some sample; experts: {self.expert_names}, disabled: {self.config.disabled_modalities}"
+        )
         for i, name in enumerate(self.expert_names):
             if not bool(available[:, i].all()) and name not in self._warned_masked:
                 self._warned_masked.add(name)
@@ -310,7 +307,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
 
     # ------------------------------------------------------------------ checkpoints
     @classmethod
-    def _load_as_safetensor(cls, model: HemiDiffPolicy, model_file: str, map_location: str, strict: bool):
+    def _load_as_safetensor(cls, model: "HemiDiffPolicy", model_file: str, map_location: str, strict: bool):
         """Load every weight, refusing a checkpoint with missing, unexpected or mis-shaped tensors."""
         try:
             state = load_file(model_file, device=str(map_location) if map_location else "cpu")
@@ -417,6 +414,17 @@ def check_state_dict(expected: dict[str, Tensor], loaded: dict[str, Tensor], sou
             problems.append(f"{label}: {shown}")
     if problems:
         raise ValueError(f"Checkpoint {source} does not match the HemiDiff config: " + "; ".join(problems))
+
+
+def _require_state(batch: dict[str, Tensor]) -> Tensor:
+    if OBS_STATE not in batch:
+        raise ValueError(f"Missing observation key {OBS_STATE!r}: every HemiDiff expert needs proprioception.")
+    return batch[OBS_STATE]
+
+
+def _check_finite_state(state: Tensor) -> None:
+    if not bool(torch.isfinite(state).all()):
+        raise ValueError(f"{OBS_STATE!r} contains NaN or infinite values.")
 
 
 def _masked_mse(prediction: Tensor, target: Tensor, weight: Tensor) -> Tensor:

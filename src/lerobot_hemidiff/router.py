@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from .composition import renormalize
+from .composition import check_some_expert, renormalize
 
 
 class Router(nn.Module):
@@ -67,8 +67,7 @@ class Router(nn.Module):
                 renormalize(self.base_weights[0].expand(batch, -1), use),
                 renormalize(self.base_weights[1].expand(batch, -1), use),
             )
-        if not bool(use.any(dim=-1).all()):
-            raise ValueError("Every expert is masked (missing, non-finite or disabled modality): nothing to compose.")
+        check_some_expert(use)
         gated = [f * available[:, i, None] for i, f in enumerate(features)]
         logits = self.net(torch.cat([*gated, available.to(gated[0].dtype)], dim=-1))
         logits = logits.view(batch, -1, self.num_experts).masked_fill(~use[:, None, :], float("-inf"))

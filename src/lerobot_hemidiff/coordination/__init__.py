@@ -2,12 +2,7 @@
 pose, the energy (Eq. 8) and its guidance of the reverse diffusion (Eq. 9-11)."""
 
 from .energy import CoordinationEnergy, relative_pose_errors, rotation_angle
-from .guidance import (
-    COORDINATION_MODES,
-    ChunkGuide,
-    CoordinationGuidance,
-    GuidanceRecord,
-)
+from .guidance import ChunkGuide, CoordinationGuidance, GuidanceRecord
 from .kinematics import (
     DEFAULT_LEFT_ARM,
     DEFAULT_RIGHT_ARM,
@@ -27,7 +22,6 @@ from .reference import (
 )
 
 __all__ = [
-    "COORDINATION_MODES",
     "DEFAULT_LEFT_ARM",
     "DEFAULT_RIGHT_ARM",
     "DEFAULT_ROBOT_DESCRIPTION",

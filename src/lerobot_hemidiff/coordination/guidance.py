@@ -29,6 +29,7 @@ import torch
 from diffusers.schedulers.scheduling_utils import SchedulerMixin
 from torch import nn
 
+from ..configuration_hemidiff import COORDINATION_MODES
 from .energy import CoordinationEnergy, min_max_normalize
 from .kinematics import (
     DEFAULT_LEFT_ARM,
@@ -38,8 +39,6 @@ from .kinematics import (
     load_robot_description,
 )
 from .reference import DemonstrationReference, load_episodes
-
-COORDINATION_MODES = ("time", "proprio")
 
 
 @dataclass

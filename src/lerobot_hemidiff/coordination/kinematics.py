@@ -20,6 +20,7 @@ import numpy as np
 import pytorch_kinematics as pk
 import pytorch_kinematics.mjcf as pk_mjcf
 import torch
+from gym_bimanual.constants import ARM_JOINT_DIMS
 from torch import nn
 
 DEFAULT_ROBOT_DESCRIPTION = Path(__file__).parent / "assets" / "bimanual_robot.xml"
@@ -223,7 +224,7 @@ class BimanualKinematics(nn.Module):
             )
         flat = joints.reshape(-1, joints.shape[-1]).to(torch.float32)
         left_q, right_q = flat[:, list(self.left.joint_dims)], flat[:, list(self.right.joint_dims)]
-        if self._shared_chain:  # mirrored arms: one batched FK call for both (half the per-call overhead)
+        if self._shared_chain:  # mirrored arms: one batched FK call for both
             chain = self._chain_on(self._left_chain, flat.device)
             left_tcp, right_tcp = chain.forward_kinematics(torch.cat([left_q, right_q])).get_matrix().split(len(flat))
         else:
@@ -262,7 +263,7 @@ class BimanualKinematics(nn.Module):
         super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs)
 
 
-DEFAULT_LEFT_ARM = ArmChain(root="left/arm_mount", tcp="left/tcp", joint_dims=(0, 1, 2, 3, 4, 5))
-"""The packaged robot's left arm: action dims 0-5 (dim 6 is its gripper, outside FK)."""
-DEFAULT_RIGHT_ARM = ArmChain(root="right/arm_mount", tcp="right/tcp", joint_dims=(7, 8, 9, 10, 11, 12))
-"""The packaged robot's right arm: action dims 7-12 (dim 13 is its gripper, outside FK)."""
+DEFAULT_LEFT_ARM = ArmChain(root="left/arm_mount", tcp="left/tcp", joint_dims=ARM_JOINT_DIMS["left"])
+"""The packaged robot's left arm: its six joints' action dims (its gripper stays outside FK)."""
+DEFAULT_RIGHT_ARM = ArmChain(root="right/arm_mount", tcp="right/tcp", joint_dims=ARM_JOINT_DIMS["right"])
+"""The packaged robot's right arm: its six joints' action dims (its gripper stays outside FK)."""

@@ -9,37 +9,60 @@ sub-modality, since it has no other expert to fall back on.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import torch
-from lerobot.configs.types import PolicyFeature
 from lerobot.utils.constants import OBS_STATE
 from torch import Tensor, nn
 
-from ..configuration_hemidiff import ExpertSpec, HemiDiffConfig, modality_of_key
+from ..configuration_hemidiff import ExpertSpec, HemiDiffConfig
 from ..encoders import PointCloudEncoder, RgbEncoder, TactileEncoder
+from ..modalities import SENSOR_MODALITIES, modality_of_key
 
 
-def _build_encoder(modality: str, keys: list[str], features: dict[str, PolicyFeature], spec: ExpertSpec) -> nn.Module:
-    shape = tuple(features[keys[0]].shape)
-    if modality == "rgb":
-        return RgbEncoder(
-            image_shape=shape,
-            num_cameras=len(keys),
-            feature_dim=spec.feature_dim,
-            crop_shape=tuple(spec.crop_shape) if spec.crop_shape else None,
-            crop_is_random=spec.crop_is_random,
-            backbone=spec.vision_backbone,
-            pretrained_weights=spec.pretrained_backbone_weights,
-            use_group_norm=spec.use_group_norm,
-            spatial_softmax_num_keypoints=spec.spatial_softmax_num_keypoints,
-            share_camera_encoder=spec.share_camera_encoder,
-        )
-    if modality in ("pointcloud", "semantic"):
-        return PointCloudEncoder(
-            in_channels=shape[1], feature_dim=spec.feature_dim, hidden_dims=tuple(spec.point_hidden_dims)
-        )
-    if modality == "tactile":
-        return TactileEncoder(pad_shape=shape, feature_dim=spec.feature_dim, channels=tuple(spec.tactile_channels))
-    raise ValueError(f"No encoder for modality {modality!r}.")
+@dataclass(frozen=True)
+class EncoderKind:
+    """How a sensor modality is encoded: `build(shape of one key, number of keys, spec)` makes the encoder."""
+
+    build: Callable[[tuple[int, ...], int, ExpertSpec], nn.Module]
+    stacks_keys: bool = False
+    """One encoder reads all the expert's keys of the modality, stacked in dim 1 (cameras); else one per key."""
+
+
+def _rgb_encoder(shape: tuple[int, ...], num_keys: int, spec: ExpertSpec) -> nn.Module:
+    return RgbEncoder(
+        image_shape=shape,
+        num_cameras=num_keys,
+        feature_dim=spec.feature_dim,
+        crop_shape=tuple(spec.crop_shape) if spec.crop_shape else None,
+        crop_is_random=spec.crop_is_random,
+        backbone=spec.vision_backbone,
+        pretrained_weights=spec.pretrained_backbone_weights,
+        use_group_norm=spec.use_group_norm,
+        spatial_softmax_num_keypoints=spec.spatial_softmax_num_keypoints,
+        share_camera_encoder=spec.share_camera_encoder,
+    )
+
+
+def _point_encoder(shape: tuple[int, ...], num_keys: int, spec: ExpertSpec) -> nn.Module:
+    hidden_dims = tuple(spec.point_hidden_dims)
+    return PointCloudEncoder(in_channels=shape[1], feature_dim=spec.feature_dim, hidden_dims=hidden_dims)
+
+
+def _tactile_encoder(shape: tuple[int, ...], num_keys: int, spec: ExpertSpec) -> nn.Module:
+    return TactileEncoder(pad_shape=shape, feature_dim=spec.feature_dim, channels=tuple(spec.tactile_channels))
+
+
+ENCODERS = {
+    "rgb": EncoderKind(_rgb_encoder, stacks_keys=True),
+    "pointcloud": EncoderKind(_point_encoder),
+    "semantic": EncoderKind(_point_encoder),
+    "tactile": EncoderKind(_tactile_encoder),
+}
+"""The encoder of each sensor modality (`state` reads no key; `concat` encodes each key by its own modality)."""
+if set(ENCODERS) != set(SENSOR_MODALITIES):
+    raise ImportError(f"ENCODERS covers {sorted(ENCODERS)}, not the sensor modalities {sorted(SENSOR_MODALITIES)}.")
 
 
 class ConditionEncoder(nn.Module):
@@ -51,17 +74,18 @@ class ConditionEncoder(nn.Module):
         self.zero_fill = spec.modality == "concat"
         self.n_obs_steps = config.n_obs_steps
         groups: dict[str, list[str]] = {}
+        self.group_modality: dict[str, str] = {}
         for key in spec.input_keys:
             modality = modality_of_key(key, features) if self.zero_fill else spec.modality
-            # Cameras share one multi-camera encoder; every other key gets its own encoder.
-            groups.setdefault("rgb" if modality == "rgb" else key, []).append(key)
+            group = modality if ENCODERS[modality].stacks_keys else key
+            groups.setdefault(group, []).append(key)
+            self.group_modality[group] = modality
         self.group_keys = groups
-        self.group_modality = {g: ("rgb" if g == "rgb" else (modality_of_key(g, features) if self.zero_fill
-                                                             else spec.modality)) for g in groups}
         self.key_shapes = {k: tuple(features[k].shape) for k in spec.input_keys}
-        self.encoders = nn.ModuleDict(
-            {g.replace(".", "_"): _build_encoder(self.group_modality[g], keys, features, spec) for g, keys in groups.items()}
-        )
+        self.encoders = nn.ModuleDict({
+            g.replace(".", "_"): ENCODERS[self.group_modality[g]].build(self.key_shapes[keys[0]], len(keys), spec)
+            for g, keys in groups.items()
+        })
         state_dim = config.robot_state_feature.shape[0]
         step_dim = state_dim + sum(enc.output_dim for enc in self.encoders.values())
         self.output_dim = step_dim * self.n_obs_steps
@@ -97,7 +121,7 @@ class ConditionEncoder(nn.Module):
         parts = [state.flatten(0, 1)]
         for group, keys in self.group_keys.items():
             encoder = self.encoders[group.replace(".", "_")]
-            if self.group_modality[group] == "rgb":
+            if ENCODERS[self.group_modality[group]].stacks_keys:
                 images = torch.stack([self._input(batch, k, batch_size, device) for k in keys], dim=1)
                 parts.append(encoder(images))
             else:

@@ -6,10 +6,11 @@ one expert into one matrix and zero-pads their global-conditioning input columns
 padded columns multiply zeros), so the FiLM terms of all experts and blocks are two batched matmuls.
 `prepare_chunk` computes them for every timestep of a schedule once per chunk (global_cond is constant over a chunk);
 each denoising step then runs only the convolutions. The convolutions of all experts run as batched matmuls over an
-expert dimension, channels last, walking lerobot's modules with their own weights (not `torch.func.vmap` over
-`functional_call`, whose convolution rule becomes a grouped convolution, slow on CPU; docs/performance.md). Stacked weights are cached, keyed on the parameters' identity, storage and in-place version
-counters, so optimiser and EMA updates (in place) and `load_state_dict` refresh them; while gradients are needed
-they are stacked afresh (differentiable) at every call.
+expert dimension, channels last, walking lerobot's modules with their own weights (`torch.func.vmap` over
+`functional_call` would turn each convolution into a grouped convolution; docs/performance.md compares the two).
+Stacked weights are cached, keyed on the parameters' identity, storage and in-place version counters, so optimiser
+and EMA updates (in place) and `load_state_dict` refresh them; while gradients are needed they are stacked afresh
+(differentiable) at every call.
 """
 
 from __future__ import annotations
