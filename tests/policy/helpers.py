@@ -44,6 +44,16 @@ def tiny_config(**overrides) -> HemiDiffConfig:
     return HemiDiffConfig(**defaults)
 
 
+IMAGELESS_EXPERTS = ["pointcloud", "tactile", "state"]
+"""The experts of `imageless_config`, in order."""
+
+
+def imageless_config(**overrides) -> HemiDiffConfig:
+    """`tiny_config` without a camera: a point-cloud, a tactile and a state expert (no ResNet: the fastest to build
+    and run with three experts)."""
+    return tiny_config(input_features=input_features(images=0), modalities=list(IMAGELESS_EXPERTS), **overrides)
+
+
 def random_batch(config: HemiDiffConfig, batch_size: int = 3, with_action: bool = True, seed: int = 0) -> dict:
     gen = torch.Generator().manual_seed(seed)
     s = config.n_obs_steps
@@ -55,3 +65,8 @@ def random_batch(config: HemiDiffConfig, batch_size: int = 3, with_action: bool 
         batch["action"] = torch.rand(batch_size, config.horizon, ACTION_DIM, generator=gen) * 2 - 1
         batch["action_is_pad"] = torch.zeros(batch_size, config.horizon, dtype=torch.bool)
     return batch
+
+
+def step_observation(config: HemiDiffConfig, batch_size: int = 3, seed: int = 0) -> dict:
+    """One env step's observation (B, *shape), as `select_action` receives it from lerobot-eval."""
+    return {k: v[:, -1] for k, v in random_batch(config, batch_size, with_action=False, seed=seed).items()}
