@@ -29,8 +29,13 @@ from .. import provenance
 from . import cells
 from .stats import mcnemar_exact, summarize
 
-RGB_EXPERT = [{"name": "rgb", "modality": "rgb", "crop_shape": [44, 60]}]
-"""HemiDiff's single RGB expert, with the crop the protocol gives LeRobot diffusion (`configs/reproduce/*/diffusion.json`)."""
+
+
+def rgb_expert(protocol: dict) -> str:
+    """HemiDiff's single RGB expert as a `--policy.experts` value, with the crop (random in training, centre at
+    evaluation) that the protocol's LeRobot diffusion config gives LeRobot diffusion."""
+    crop = json.loads(cells.config_path(protocol, "diffusion").read_text())["policy"].get("crop_shape")
+    return json.dumps([{"name": "rgb", "modality": "rgb", "crop_shape": crop}])
 
 
 @dataclass(frozen=True)
@@ -40,11 +45,27 @@ class Variant:
     label: str
     policy_type: str
     flags: tuple[str, ...] = ()
+    """lerobot-train flags; `{experts}` stands for `rgb_expert(protocol)`."""
     eval_flags: tuple[str, ...] = ()
 
 
+LEROBOT_DIFFUSION_OPTIMIZER = (
+    "--use_policy_training_preset=false",
+    "--optimizer.type=adam", "--optimizer.lr=1e-4", "--optimizer.betas=[0.95,0.999]", "--optimizer.eps=1e-8",
+    "--optimizer.weight_decay=1e-6", "--optimizer.grad_clip_norm=10",
+    "--scheduler.type=diffuser", "--scheduler.name=cosine", "--scheduler.num_warmup_steps=500",
+)
+"""lerobot-train flags giving any policy LeRobot diffusion's optimiser and LR schedule presets (its
+`get_optimizer_preset` / `get_scheduler_preset` with DiffusionConfig's defaults; tests/policy/test_lerobot_parity.py
+checks the values)."""
+
+
+LEROBOT_NORMALIZATION = ("--policy.normalization_min_range=0", "--policy.normalization_min_std=0")
+"""HemiDiff's normalisation without its floors on narrow ranges and small standard deviations: LeRobot's."""
+
+
 def _hemidiff(label: str, *flags: str) -> Variant:
-    return Variant(label, "hemidiff", (f"--policy.experts={json.dumps(RGB_EXPERT)}", *flags),
+    return Variant(label, "hemidiff", ("--policy.experts={experts}", *flags),
                    ("--policy.coordination_lambda=0",))
 
 
@@ -52,6 +73,9 @@ VARIANTS: dict[str, Variant] = {
     "diffusion": Variant("LeRobot diffusion, RGB (the reference)", "diffusion"),
     "hemidiff_rgb": _hemidiff("HemiDiff, one RGB expert trained alone"),
     "hemidiff_rgb_no_ema": _hemidiff("HemiDiff RGB expert, no EMA", "--policy.use_ema=false"),
+    "hemidiff_rgb_lerobot_optim": _hemidiff("HemiDiff RGB expert, no EMA, LeRobot diffusion's Adam and LR schedule",
+                                            "--policy.use_ema=false", *LEROBOT_DIFFUSION_OPTIMIZER,
+                                            *LEROBOT_NORMALIZATION),
 }
 """Variant name -> definition, in table order; the first is the reference every other is paired with."""
 REFERENCE = next(iter(VARIANTS))
@@ -85,7 +109,8 @@ def train_flags(protocol: dict, variant: Variant, seed: int, demos: int) -> list
     flags = cells.policy_flags(protocol, base, 0) if base == "diffusion" else [
         f"--config_path={cells.config_path(protocol, 'hemidiff')}"
     ]
-    return [*flags, *variant.flags, f"--seed={seed}", f"--dataset.episodes=[{','.join(map(str, range(demos)))}]"]
+    own = [f.format(experts=rgb_expert(protocol)) for f in variant.flags]
+    return [*flags, *own, f"--seed={seed}", f"--dataset.episodes=[{','.join(map(str, range(demos)))}]"]
 
 
 def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict, commit: str) -> dict:
@@ -116,7 +141,7 @@ def markdown(ledger: dict) -> str:
         "# Expert parity: HemiDiff's RGB expert against LeRobot diffusion-RGB",
         "",
         f"Protocol `{ledger['protocol']}`, {ledger.get('task')} {ledger.get('setting')}; every variant on the same "
-        "demos, steps, batch and random crop [44, 60]; evaluated on the protocol's fixed seeds. Generated from "
+        f"demos, steps, batch and random crop ({ledger.get('crop_shape')}); evaluated on the protocol's fixed seeds. Generated from "
         "parity.json (`python -m benchmarks.reproduce.parity --report-only`).",
         "",
         "| variant | " + " | ".join(f"seed {s}" for s in seeds) + " | mean | min-max |",
@@ -181,7 +206,8 @@ def main(argv: list[str] | None = None) -> None:
         (out / "parity.md").write_text(markdown(ledger))
         return
     task, s = setting(protocol, out)
-    ledger.update(task=task, setting=s)
+    ledger.update(task=task, setting=s,
+                  crop_shape=json.loads(cells.config_path(protocol, "diffusion").read_text())["policy"].get("crop_shape"))
     lock = threading.Lock()
 
     def save(message: str) -> None:

@@ -110,7 +110,13 @@ class HemiDiffPolicy(PreTrainedPolicy):
 
     # ------------------------------------------------------------------ lerobot API
     def get_optim_params(self) -> list:
-        return [p for p in self.model.parameters() if p.requires_grad]
+        params = [p for p in self.model.parameters() if p.requires_grad]
+        if not params:
+            raise ValueError(
+                f"`train_router_only=true` with the single expert {self.expert_names}: a router over one expert has "
+                "no parameters (its weight is 1), so there is nothing to train; set --policy.train_router_only=false."
+            )
+        return params
 
     def reset(self) -> None:
         """Clear observation and action queues and the episode step counter (call on env.reset())."""
@@ -146,13 +152,15 @@ class HemiDiffPolicy(PreTrainedPolicy):
         self._check_state(batch)
         actions = batch[ACTION]
         batch_size = actions.shape[0]
-        noise = torch.randn_like(actions)
-        timesteps = torch.randint(
-            0, self.noise_scheduler.config.num_train_timesteps, (batch_size,), device=actions.device
-        )
-        noisy = self.noise_scheduler.add_noise(actions, noise, timesteps)
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.config.train_router_only):
+            # LeRobot diffusion's order of random draws (the encoders' random crop, the noise, the timesteps), so
+            # that a single RGB expert trains exactly as LeRobot's DiffusionPolicy from the same seed.
             conds, available = self.model.encode(batch)
+            noise = torch.randn_like(actions)
+            timesteps = torch.randint(
+                0, self.noise_scheduler.config.num_train_timesteps, (batch_size,), device=actions.device
+            )
+            noisy = self.noise_scheduler.add_noise(actions, noise, timesteps)
             expert_eps = self.model.expert_noise(noisy, timesteps, conds)
 
         valid = torch.ones(actions.shape[:2], dtype=actions.dtype, device=actions.device)
@@ -315,11 +323,14 @@ class HemiDiffPolicy(PreTrainedPolicy):
             raise ValueError(f"Cannot read HemiDiff checkpoint {model_file}: {err}") from err
         model.coordination.energy.kinematics.check_description(state, "coordination.energy.kinematics.")
         expected = model.state_dict()
-        if not any(ROUTER_WEIGHT.search(k) for k in expected):  # uniform or fixed weights asked for at evaluation
+        # A router without parameters (uniform or fixed weights asked for at evaluation, or a single expert, whose
+        # checkpoints from before routers over one expert had no MLP hold one): the checkpoint's router is dropped.
+        if not any(ROUTER_WEIGHT.search(k) for k in expected):
             unused = [k for k in state if ROUTER_WEIGHT.search(k)]
             if unused:
-                logger.info("HemiDiff: router_mode=%s; the checkpoint's trained router (%d tensors) is not used.",
-                            model.config.router_mode, len(unused))
+                logger.info("HemiDiff: router_mode=%s over %d expert(s) has no parameters; the checkpoint's trained "
+                            "router (%d tensors) is not used.", model.config.router_mode, len(model.expert_names),
+                            len(unused))
                 state = {k: v for k, v in state.items() if k not in unused}
         check_state_dict(expected, state, model_file)
         model.load_state_dict(state, strict=True)
@@ -393,7 +404,7 @@ def describe_experts(config: HemiDiffConfig) -> str:
 
 
 ROUTER_WEIGHT = re.compile(r"(^|\.)router\.")
-"""Names of the asymmetric router's tensors in a state dict (`model.router.*`, `ema_model.router.*`)."""
+"""Names of the router MLP's tensors in a state dict (`model.router.*`, `ema_model.router.*`)."""
 DATA_DERIVED_BUFFERS = ("coordination.reference.", "coordination.energy.action_")
 """Buffers computed from a training dataset: a checkpoint's values (and sizes) replace those of a new dataset."""
 

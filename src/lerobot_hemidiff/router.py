@@ -3,6 +3,11 @@
 Modes: `asymmetric` (an MLP gives one softmax per arm, the paper), `global` (one softmax shared by both arms, Eq. 3),
 `uniform` (equal fixed weights), `fixed` (user-given weights). Unavailable experts get weight 0 and the remaining
 weights are renormalised per arm; for the softmax modes that is the same as masking their logits.
+
+A router over a single expert, whatever its mode, has no parameters and draws no random numbers: both arms' weight
+is exactly 1. (A softmax over one expert would be 1 with a gradient of exactly 0, and building its MLP would shift
+every later random draw, so one RGB expert would no longer train and sample as LeRobot's DiffusionPolicy from the
+same seed.)
 """
 
 from __future__ import annotations
@@ -14,7 +19,8 @@ from .composition import check_some_expert, renormalize
 
 
 class Router(nn.Module):
-    """Maps the experts' (detached) conditioning features to per-arm weights (B, N) each."""
+    """Maps the experts' (detached) conditioning features to per-arm weights (B, N) each (an MLP only for the softmax
+    modes over two or more experts)."""
 
     def __init__(
         self,
@@ -25,11 +31,11 @@ class Router(nn.Module):
     ):
         super().__init__()
         self.mode = mode
-        self.num_experts = len(feature_dims)
-        if mode in ("asymmetric", "global"):
-            outputs = 2 * self.num_experts if mode == "asymmetric" else self.num_experts
+        self.num_experts = n = len(feature_dims)
+        if mode in ("asymmetric", "global") and n > 1:
+            outputs = 2 * n if mode == "asymmetric" else n
             self.net = nn.Sequential(
-                nn.Linear(sum(feature_dims) + self.num_experts, hidden_dim),
+                nn.Linear(sum(feature_dims) + n, hidden_dim),
                 nn.Mish(),
                 nn.Linear(hidden_dim, hidden_dim),
                 nn.Mish(),
@@ -37,16 +43,15 @@ class Router(nn.Module):
             )
         else:
             self.net = None
-        n = self.num_experts
+        base = torch.full((2, n), 1.0 / n)
         if mode == "fixed":
             values = torch.tensor(fixed_weights, dtype=torch.float32)
             if values.numel() == n:
                 values = values.repeat(2)
             if values.numel() != 2 * n or bool((values < 0).any()):
                 raise ValueError(f"`router_fixed_weights` must be {n} or {2 * n} non-negative values, got {fixed_weights}.")
-            base = values.view(2, n)
-        else:
-            base = torch.full((2, n), 1.0 / n)
+            if n > 1:
+                base = values.view(2, n)
         self.register_buffer("base_weights", base, persistent=False)
 
     def forward(
