@@ -12,9 +12,9 @@ Each stage writes its section (``fk``, ``synthetic``, ``policy``) of ``benchmark
 (``results.json``, ``report.md``). The ``policy`` stage records scripted demos with
 ``hemidiff-demos``, trains one HemiDiff per task with ``lerobot-train --policy.type=hemidiff`` (skipped when the
 checkpoint exists), then evaluates the same checkpoint for every ``coordination_lambda`` through LeRobot's own
-evaluation rollout on ``--env.type=bimanual`` (``lerobot_hemidiff.rollout``), recording success, the mean executed
-relative TCP pose error against the demonstrations' time-indexed reference (from their ``observation.state``, window
-5), and the time per action chunk (the policy's own ``last_info["chunk_seconds"]``; the extra cost of guidance is the
+evaluation rollout on ``--env.type=bimanual`` (``lerobot_hemidiff.workflows.rollout``), recording success, the mean
+executed relative TCP pose error against the demonstrations' time-indexed reference (from their ``observation.state``,
+window 5), and the time per action chunk (the policy's own ``last_info["chunk_seconds"]``; the extra cost of guidance is the
 difference to lambda = 0). Each evaluation episode seeds torch
 with its environment seed, so every lambda starts from the same diffusion noise. ``--last-k-steps k`` guides only
 the last k reverse steps (the policy's default is 10; this script's default guides every step, the paper's scheme).
@@ -34,8 +34,6 @@ import torch
 
 from benchmarks import provenance, runner, schema, synthetic_guidance
 from benchmarks.synthetic_guidance import kinematics as _kinematics
-from lerobot_hemidiff import rollout
-from lerobot_hemidiff.cli import quickstart
 from lerobot_hemidiff.coordination import (
     CoordinationGuidance,
     DemonstrationReference,
@@ -43,6 +41,7 @@ from lerobot_hemidiff.coordination import (
     relative_pose_errors,
 )
 from lerobot_hemidiff.sampling import reverse_diffusion
+from lerobot_hemidiff.workflows import main_job, rollout
 
 SUITE = "coordination"
 TITLE = "Coordination energy expert"
@@ -173,26 +172,20 @@ def _run(cmd: list, log: Path) -> None:
     runner.run(cmd, log=log, echo=True)
 
 
-def _main_job_args(task: str, args, workdir: Path) -> quickstart.MainJob:
+def _main_job(task: str, args, workdir: Path) -> main_job.MainJob:
     """The main job's settings (`hemidiff-quickstart`'s defaults) for one task, with this run's overrides."""
-    argv = ["--task", f"{task}-v0", "--workdir", str(workdir / task), "--seed", str(args.seed)]
-    for flag in ("episodes", "steps"):
-        if getattr(args, flag) is not None:
-            argv += [f"--{flag}", str(getattr(args, flag))]
-    if args.modalities:
-        argv += ["--modalities", *args.modalities]
-    return quickstart.MainJob(quickstart.parse_args(argv))
+    overrides = {name: getattr(args, name) for name in ("episodes", "steps") if getattr(args, name) is not None}
+    return main_job.MainJob(main_job.MainJobOptions(task=f"{task}-v0", workdir=workdir / task, seed=args.seed,
+                                                    modalities=args.modalities or None, **overrides))
 
 
 def _train(task: str, args, workdir: Path) -> tuple[Path, Path, object]:
     """Demos and one HemiDiff for ``task`` exactly as the main job makes them (stages 1-2 of the quickstart)."""
-    job = _main_job_args(task, args, workdir)
-    data, train_dir = job.workdir / "data", job.workdir / "train"
-    _run(quickstart.demo_command(job, data), job.workdir / "demos.log")
-    checkpoint = train_dir / "checkpoints" / "last" / "pretrained_model"
-    if not (checkpoint / "model.safetensors").exists():
-        _run(quickstart.train_command(job, data, train_dir), job.workdir / "train.log")
-    return data, checkpoint, job
+    job = _main_job(task, args, workdir)
+    _run(main_job.demo_command(job, job.data_dir), job.workdir / "demos.log")
+    if not (job.checkpoint / "model.safetensors").exists():
+        _run(main_job.train_command(job, job.data_dir, job.train_dir), job.workdir / "train.log")
+    return job.data_dir, job.checkpoint, job
 
 
 def _evaluate(task: str, checkpoint: Path, data: Path, lam: float, args, job) -> dict:
@@ -257,9 +250,9 @@ def stage_policy(args, run: provenance.Run) -> None:
         settings["tasks"][task] = {
             **{k: getattr(job, k) for k in ("difficulty", "modalities", "cameras", "image_size", "num_points",
                                              "workspace_box", "steps", "seed")},
-            "episodes": job.args.episodes,
-            "batch_size": job.args.batch_size or job.train["batch_size"],
-            "down_dims": job.args.down_dims or job.train["policy"]["down_dims"],
+            "episodes": job.options.episodes,
+            "batch_size": job.options.batch_size or job.train["batch_size"],
+            "down_dims": job.options.down_dims or job.train["policy"]["down_dims"],
             **{k: getattr(args, k) for k in ("eval_episodes", "eval_seed", "threads")},
         }
         for lam in args.lambdas:

@@ -25,11 +25,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchmarks import runner, schema
-from lerobot_hemidiff.cli import quickstart
+from lerobot.utils.constants import ACTION, OBS_STATE
 
-MAIN_JOB = quickstart.MainJob(quickstart.parse_args([]))
-"""The main job's settings (configs/main_job): its point-cloud crop, if any."""
+from benchmarks import runner, schema
+from lerobot_hemidiff.modalities import modality_keys
+from lerobot_hemidiff.workflows.main_job import MainJob, MainJobOptions
+
+MAIN_JOB = MainJob(MainJobOptions())
+"""The main job's settings (the packaged train.json and eval.json): its point-cloud crop, if any."""
 SUITE = "data_loading"
 TITLE = "LeRobotDataset sample cost per recorded modality set"
 COLUMNS = [
@@ -52,8 +55,6 @@ CONFIGS = {
 """Name -> (modalities, points per cloud)."""
 DESCRIPTION = ("One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default "
                "windows); median over spread-out frames; point clouds cropped as in the main job.")
-OBSERVATION_KEYS = {"pointcloud": "observation.pointcloud", "tactile": "observation.tactile",
-                    "rgb": "observation.images.top"}
 
 
 def record(root: Path, modalities: list[str], points: int, episodes: int) -> None:
@@ -64,13 +65,15 @@ def record(root: Path, modalities: list[str], points: int, episodes: int) -> Non
 
 
 def ms_per_sample(root: Path, modalities: list[str], samples: int, fast: bool) -> float:
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+    from lerobot.utils.feature_utils import dataset_to_policy_features
 
     from lerobot_hemidiff import dataset_reader
 
     dataset_reader.install() if fast else dataset_reader.uninstall()
-    observation = ["observation.state", *(OBSERVATION_KEYS[m] for m in modalities)]
-    delta = {key: [-0.1, 0.0] for key in observation} | {"action": [i / 10 for i in range(16)]}
+    features = dataset_to_policy_features(LeRobotDatasetMetadata("local/data_loading", root=root).features)
+    observation = [OBS_STATE, *(key for m in modalities for key in modality_keys(m, features))]
+    delta = {key: [-0.1, 0.0] for key in observation} | {ACTION: [i / 10 for i in range(16)]}
     dataset = LeRobotDataset("local/data_loading", root=root, delta_timestamps=delta)
     dataset[0]  # warm-up
     times = []

@@ -36,8 +36,8 @@ import torch
 from transformers import Dinov2Config, Dinov2Model
 
 from benchmarks import provenance, schema
-from lerobot_hemidiff.cli import demos
 from lerobot_hemidiff.perception import dino
+from lerobot_hemidiff.workflows import demos
 
 SUITE = "dino_features"
 MODELS = {
@@ -101,9 +101,8 @@ def time_model(weights: str, input_size, xyz, views, repeats: int) -> dict:
 
 
 def record(root: Path, modalities: list[str], episodes: int, weights: str | None) -> dict:
-    argv = ["--task", "LiftTray-v0", "--episodes", str(episodes), "--root", str(root), "--modalities", *modalities]
-    args = demos.parse_args(argv + (["--dino-weights", weights] if weights else []))
-    summary = demos.run(args)
+    summary = demos.run(demos.DemosConfig(task="LiftTray-v0", episodes=episodes, root=str(root),
+                                          modalities=list(modalities), dino_weights=weights))
     info = json.loads((root / "meta" / "info.json").read_text())
     return {
         "modalities": modalities,

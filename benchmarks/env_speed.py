@@ -93,22 +93,10 @@ def step_cost(modalities: tuple[str, ...], steps: int) -> dict:
 
 
 def demo_rate(modalities: tuple[str, ...], episodes: int) -> dict:
-    from lerobot_hemidiff.cli.demos import parse_args, run
+    from lerobot_hemidiff.workflows.demos import DemosConfig, run
 
     with tempfile.TemporaryDirectory() as tmp:
-        args = parse_args(
-            [
-                "--task",
-                "LiftTray-v0",
-                "--episodes",
-                str(episodes),
-                "--root",
-                f"{tmp}/ds",
-                "--modalities",
-                *modalities,
-            ]
-        )
-        summary = run(args)
+        summary = run(DemosConfig(task="LiftTray-v0", episodes=episodes, root=f"{tmp}/ds", modalities=list(modalities)))
     return {
         "demo_episodes_per_min": summary["episodes_per_minute"],
         "demo_seconds": summary["seconds"],

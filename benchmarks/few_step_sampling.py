@@ -23,7 +23,7 @@ import re
 from pathlib import Path
 
 from benchmarks import runner, schema
-from lerobot_hemidiff.cli import quickstart
+from lerobot_hemidiff.workflows import main_job
 
 SUITE = "few_step_sampling"
 TITLE = "Few-step sampling on main-job checkpoints"
@@ -46,14 +46,15 @@ ROWS = {  # name: (sampler, reverse steps = network evaluations per chunk, extra
 }
 
 
-def evaluate(name: str, flags: list[str], overrides: list[str], args) -> dict:
-    """One row: the quickstart's evaluation command with the row's flags; cached in the row's folder."""
-    qs = quickstart.MainJob(quickstart.parse_args(["--workdir", str(args.workdir), "--eval-episodes", str(args.episodes), *flags]))
-    checkpoint = args.workdir.resolve() / "train" / "checkpoints" / "last" / "pretrained_model"
+def evaluate(name: str, sampler: str, steps: int, overrides: list[str], args) -> dict:
+    """One row: the main job's evaluation command with the row's sampler; cached in the row's folder."""
+    job = main_job.MainJob(main_job.MainJobOptions(workdir=args.workdir, eval_episodes=args.episodes,
+                                                   noise_scheduler=sampler, inference_steps=steps))
+    flags = ["--noise-scheduler", sampler, "--inference-steps", str(steps)]  # hemidiff-quickstart's own flags
     out = (args.evals or args.workdir / "sampling").resolve() / "".join(c if c.isalnum() else "_" for c in name.lower())
     info_file, seconds_file = out / "eval_info.json", out / "wall_seconds.txt"
     if not info_file.exists():
-        cmd = quickstart.eval_command(qs, checkpoint, out)
+        cmd = main_job.eval_command(job, job.checkpoint, out)
         done = runner.run([*cmd, *overrides], log=out.parent / f"{out.name}.log")
         seconds_file.write_text(f"{done.seconds:.1f}\n")
     metrics = json.loads(info_file.read_text())["per_task"][0]["metrics"]
@@ -86,13 +87,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--evals", type=Path, default=None,
                         help="folder of the per-row lerobot-eval outputs (default: <workdir>/sampling)")
     args, run = schema.start(parser, SUITE, argv)
-    checkpoint = args.workdir / "train" / "checkpoints" / "last" / "pretrained_model"
+    checkpoint = main_job.last_checkpoint(args.workdir / "train")
     prediction_type = json.loads((checkpoint / "config.json").read_text())["prediction_type"]
     rows = []
     for name, (sampler, steps, override) in ROWS.items():
         if re.search(args.only, name):
-            flags = ["--noise-scheduler", sampler, "--inference-steps", str(steps)]  # hemidiff-quickstart's own flags
-            rows.append(evaluate(name, flags, [override] if override else [], args))
+            rows.append(evaluate(name, sampler, steps, [override] if override else [], args))
             print(json.dumps({k: rows[-1][k] for k in ("name", "successes", "episodes", "wall_s")}), flush=True)
     settings = {"checkpoint": str(checkpoint), "prediction_type": prediction_type, "episodes": args.episodes}
     schema.merge(args.results, SUITE, TITLE, section(rows, run.finish(), settings))

@@ -12,13 +12,11 @@ package (`python -m benchmarks.x`, `from benchmarks import provenance`).
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import shlex
 import subprocess
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
@@ -99,12 +97,3 @@ def start(suite: str, argv: list[str], module: str | None = None) -> Run:
 
 def _load() -> list[float]:
     return [round(x, 2) for x in os.getloadavg()]
-
-
-def write_results(out: Path, result: dict, markdown: Callable[[dict], str]) -> None:
-    """`out`.json (the result) and `out`.md (its rendering), printing the Markdown (for scripts that do not use
-    `benchmarks.schema` yet)."""
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(result, indent=2) + "\n")
-    out.with_suffix(".md").write_text(markdown(result))
-    print(markdown(result))

@@ -20,6 +20,7 @@ import re
 from pathlib import Path
 
 from benchmarks import provenance, schema
+from lerobot_hemidiff.workflows.main_job import MainJob, MainJobOptions
 
 SUITE = "quickstart"
 TITLE = "Main job (`bash scripts/quickstart.sh`): measured runs"
@@ -36,17 +37,17 @@ REWARD_MEANING = (
 
 
 def stage_seconds(log: str) -> dict[str, int]:
-    names = {"1": "demos", "2": "train", "3": "eval"}  # stage k of 3 (earlier runs) or of 4 (k = 4: router trace)
+    names = {"1": "demos", "2": "train", "3": "eval"}  # a log numbers its stages k/3 or k/4 (4: the router trace)
     found = re.findall(r"=== ([123])/[34] .*? done in (\d+) s", log)
     return {names[n]: int(s) for n, s in found}
 
 
 def record(args: argparse.Namespace) -> dict:
     log = Path(args.log).read_text(errors="replace")
-    workdir = Path(args.workdir)
-    eval_dir = Path(args.eval_dir) if args.eval_dir else workdir / "eval"
+    job = MainJob(MainJobOptions(workdir=Path(args.workdir)))
+    eval_dir = Path(args.eval_dir) if args.eval_dir else job.eval_dir
     metrics = json.loads((eval_dir / "eval_info.json").read_text())["per_task"][0]["metrics"]
-    checkpoint = Path(args.checkpoint) if args.checkpoint else workdir / "train" / "checkpoints" / "last" / "pretrained_model"
+    checkpoint = Path(args.checkpoint) if args.checkpoint else job.checkpoint
     train_config = json.loads((checkpoint / "train_config.json").read_text())
     policy = train_config["policy"]
     demos = [json.loads(line) for line in log.splitlines() if line.startswith('{"task"')]
@@ -89,9 +90,9 @@ def section(runs: list[dict], prov: dict) -> dict:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--log", required=True, help="the quickstart's captured output")
-    parser.add_argument("--workdir", required=True, help="the quickstart's --workdir")
-    parser.add_argument("--label", required=True, help="name of this run in the table")
+    for flag, meaning in (("--log", "the quickstart's captured output"), ("--workdir", "the quickstart's --workdir"),
+                          ("--label", "name of this run in the table")):
+        parser.add_argument(flag, required=True, help=meaning)
     parser.add_argument("--eval-dir", default=None, help="another lerobot-eval output of the same checkpoint")
     parser.add_argument("--checkpoint", default=None, help="the checkpoint that evaluation ran (default: the "
                         "quickstart's own), e.g. a baseline evaluated on the main job's seeds")

@@ -31,10 +31,10 @@ import time
 from pathlib import Path
 
 from benchmarks import runner, schema
-from lerobot_hemidiff.cli import quickstart
+from lerobot_hemidiff.workflows.main_job import MainJob, MainJobOptions
 
-MAIN_JOB = quickstart.MainJob(quickstart.parse_args([]))
-"""The main job's settings (configs/main_job): its difficulty and point-cloud crop, if any."""
+MAIN_JOB = MainJob(MainJobOptions())
+"""The main job's settings (the packaged train.json and eval.json): its difficulty and point-cloud crop, if any."""
 SUITE = "training_speed"
 TITLE = "Training speed: LeRobot diffusion and HemiDiff, stock vs fast dataset reader"
 RUN_COLUMNS = [

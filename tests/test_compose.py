@@ -18,9 +18,10 @@ from lerobot.utils.feature_utils import dataset_to_policy_features
 from safetensors.torch import load_file
 from tiny_dataset import write_tiny_dataset
 
-from lerobot_hemidiff.cli.compose import compose, main
+from lerobot_hemidiff.cli.compose import main
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
 from lerobot_hemidiff.processor_hemidiff import make_hemidiff_pre_post_processors
+from lerobot_hemidiff.workflows.compose import compose
 
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}

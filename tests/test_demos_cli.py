@@ -160,7 +160,7 @@ def test_options_that_do_not_match_the_existing_dataset_are_refused(tmp_path):
 CRASH_SCRIPT = """
 import os, sys
 import gymnasium as gym, gym_bimanual
-from lerobot_hemidiff.cli.demos import record_episode
+from lerobot_hemidiff.workflows.demos import record_episode
 from lerobot_hemidiff.dataset_writer import DemoWriter
 env = gym.make("gym_bimanual/LiftTray-v0", modalities=())
 writer = DemoWriter(sys.argv[1], "local/LiftTray-v0", env)

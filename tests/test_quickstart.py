@@ -1,23 +1,33 @@
 """`hemidiff-quickstart`: its stages get the same sensor settings (a policy must see at evaluation what it
-was trained on), and an unfinished training run is resumed rather than restarted."""
+was trained on), an unfinished training run is resumed rather than restarted, and the packaged configs are found
+without the repository."""
 
 import json
+import subprocess
+import sys
+
+import pytest
 
 from lerobot_hemidiff.cli import quickstart
+from lerobot_hemidiff.workflows import main_job, router_trace
+
+
+def job_of(tmp_path, *argv):
+    return main_job.MainJob(quickstart.parse_args(["--workdir", str(tmp_path), *argv]))
 
 
 def commands(tmp_path, *argv):
-    job = quickstart.MainJob(quickstart.parse_args(["--workdir", str(tmp_path), *argv]))
+    job = job_of(tmp_path, *argv)
     data, train, ev = tmp_path / "data", tmp_path / "train", tmp_path / "eval"
     checkpoint = train / "checkpoints" / "last" / "pretrained_model"
     return (
-        [str(c) for c in quickstart.demo_command(job, data)],
-        [str(c) for c in quickstart.train_command(job, data, train)],
-        [str(c) for c in quickstart.eval_command(job, checkpoint, ev)],
+        [str(c) for c in main_job.demo_command(job, data)],
+        [str(c) for c in main_job.train_command(job, data, train)],
+        [str(c) for c in main_job.eval_command(job, checkpoint, ev)],
     )
 
 
-CONFIGS = quickstart.CONFIG_DIR
+CONFIGS = main_job.CONFIG_DIR
 TRAIN_CONFIG = json.loads((CONFIGS / "train.json").read_text())
 EVAL_CONFIG = json.loads((CONFIGS / "eval.json").read_text())
 
@@ -61,8 +71,8 @@ def test_the_stages_run_from_the_config_files_and_record_demos_with_the_evaluati
     assert value(evaluation, "--config_path") == str(CONFIGS / "eval.json")
     env = EVAL_CONFIG["env"]
     assert demos[demos.index("--task") + 1] == env["task"] == value(evaluation, "--env.task")
-    assert demos[demos.index("--difficulty") + 1] == quickstart._json(env["difficulty"])
-    assert value(evaluation, "--env.difficulty") == quickstart._json(env["difficulty"])
+    assert demos[demos.index("--difficulty") + 1] == main_job.difficulty_text(env["difficulty"])
+    assert value(evaluation, "--env.difficulty") == main_job.difficulty_text(env["difficulty"])
     assert demos[demos.index("--num-points") + 1] == str(env["num_points"])
     assert demos[demos.index("--cameras") + 1 : demos.index("--image-size")] == env["cameras"]
     assert demos[demos.index("--image-size") + 1 : demos.index("--image-size") + 3] == [str(n) for n in env["image_size"]]
@@ -88,30 +98,45 @@ def test_overrides_reach_every_stage_that_reads_them(tmp_path):
         assert value(cmd, "--policy.noise_scheduler_type") == "DDPM"
         assert value(cmd, "--policy.num_inference_steps") == "100"
     assert value(train, "--policy.prediction_type") == "epsilon" and value(train, "--steps") == "10"
-    assert value(train, "--seed") == "3" and value(evaluation, "--seed") == str(3 + quickstart.EVAL_SEED_OFFSET)
+    assert value(train, "--seed") == "3" and value(evaluation, "--seed") == str(3 + main_job.EVAL_SEED_OFFSET)
     assert value(evaluation, "--eval.n_episodes") == "5" and value(train, "--save_freq") == "10"
 
 
 def test_a_config_dir_without_its_files_is_refused(tmp_path, capsys):
-    import pytest
-
     with pytest.raises(SystemExit):
         quickstart.parse_args(["--config-dir", str(tmp_path)])
     assert f"--config-dir {tmp_path} has no train.json" in capsys.readouterr().err
+    (tmp_path / "train.json").write_text("{}")
+    with pytest.raises(ValueError, match=f"--config-dir {tmp_path} has no eval.json"):
+        main_job.MainJob(main_job.MainJobOptions(config_dir=tmp_path))
+
+
+def test_the_configs_are_package_data_read_from_any_working_directory(tmp_path):
+    assert CONFIGS.parent.name == "workflows" and CONFIGS.parent.parent.name == "lerobot_hemidiff"
+    found = subprocess.run(
+        [sys.executable, "-c", "from lerobot_hemidiff.workflows import main_job; "
+         "print(main_job.MainJob(main_job.MainJobOptions()).train['policy']['type'])"],
+        cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert found.stdout.strip() == "hemidiff"
+    given = tmp_path / "mine"
+    given.mkdir()
+    for name in main_job.CONFIG_FILES:
+        (given / name).write_text((CONFIGS / name).read_text())
+    _, train, evaluation = commands(tmp_path, "--config-dir", str(given))
+    assert value(train, "--config_path") == str(given / "train.json")
+    assert value(evaluation, "--config_path") == str(given / "eval.json")
 
 
 def test_the_router_trace_episode_runs_on_the_evaluation_env_from_its_first_seed(tmp_path):
-    from lerobot_hemidiff import router_trace
-
-    argv = ["--workdir", str(tmp_path), "--num-points", "64", "--difficulty", "medium"]
-    job = quickstart.MainJob(quickstart.parse_args(argv))
-    _, _, evaluation = commands(tmp_path, *argv[2:])
+    argv = ["--num-points", "64", "--difficulty", "medium"]
+    job = job_of(tmp_path, *argv)
+    _, _, evaluation = commands(tmp_path, *argv)
     env = job.env_config()
     assert (env.task, env.difficulty, env.num_points) == (value(evaluation, "--env.task"), "medium", 64)
     assert env.modalities == TRAIN_CONFIG["policy"]["modalities"]
     assert (env.cameras, list(env.image_size)) == (EVAL_CONFIG["env"]["cameras"], EVAL_CONFIG["env"]["image_size"])
     assert job.eval_seed == EVAL_CONFIG["seed"]
-    assert quickstart.MainJob(quickstart.parse_args([*argv, "--seed", "3"])).eval_seed == 3 + quickstart.EVAL_SEED_OFFSET
+    assert job_of(tmp_path, *argv, "--seed", "3").eval_seed == 3 + main_job.EVAL_SEED_OFFSET
     episode = {"router_weights_mean": {"left": {"pointcloud": 0.625, "tactile": 0.375},
                                        "right": {"pointcloud": 0.5, "tactile": 0.5}}}
     assert router_trace.describe(episode) == "left arm: pointcloud 0.62  tactile 0.38\nright arm: pointcloud 0.50  tactile 0.50"

@@ -31,13 +31,13 @@ from .. import provenance
 from . import budget, cells, heterogeneous, summary
 from .diagnostics import rollout_diagnostics
 from .methods import METHODS, trained_by
+from .plots import write_plots
+from .report import calibration_markdown, markdown
 
 STAGES = ("main", "robustness", "heterogeneous", "diagnostics")
 """The runner's tables, in the order their cells are queued."""
 CALIBRATION_METHODS = ["diffusion_blind", "diffusion"]
 """The calibration's pair: a blind policy that must fail, a camera policy that must land in the target range."""
-from .plots import write_plots
-from .report import calibration_markdown, markdown
 
 HERE = Path(__file__).parent
 BENCHMARKS = HERE.parent
@@ -166,35 +166,28 @@ def project_budget(
     print(budget.markdown(result))
 
 
-def main(argv: list[str] | None = None) -> None:
-    argv = sys.argv[1:] if argv is None else argv
-    args, run = parse_args(argv), provenance.start("reproduce", argv)
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    if args.jobs > 1:  # runs at once share the cores; more threads than cores each slows every one of them
-        os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.jobs)))
-    protocol_path = PROTOCOLS / f"{args.protocol}.json" if "/" not in args.protocol else Path(args.protocol)
-    protocol, name = json.loads(protocol_path.read_text()), protocol_path.stem
-    tasks = [t for t in protocol["tasks"] if not args.tasks or t in args.tasks]
-    methods = [m for m in protocol["methods"] if not args.methods or m in args.methods]
-    work = (args.workdir or Path("runs/reproduce") / name).resolve()
-    out = args.results or BENCHMARKS / "results" / "reproduce" / name
-    out.mkdir(parents=True, exist_ok=True)
-    if args.report_only:
-        if (out / "calibration.json").exists():
-            (out / "calibration.md").write_text(calibration_markdown(json.loads((out / "calibration.json").read_text())))
-        if (out / "ledger.json").exists():
-            ledger = json.loads((out / "ledger.json").read_text())
-            (out / "claims.md").write_text(markdown(ledger))
-            write_plots(ledger, out)
-        return summary.rebuild(out, name)
-    if args.calibrate:
-        return calibrate(work, protocol, name, tasks, out, run)
-    if args.budget:
-        return project_budget(work / "budget", protocol, name, tasks, methods, out, run, args.jobs)
+def load_protocol(protocol: str) -> tuple[dict, str]:
+    """A protocol named under benchmarks/protocols (`cpu`, `micro`, ...) or given as a JSON path, and its name."""
+    path = PROTOCOLS / f"{protocol}.json" if "/" not in protocol else Path(protocol)
+    return json.loads(path.read_text()), path.stem
 
+
+def rebuild_reports(out: Path, name: str) -> None:
+    """Every report and plot from the results files in `out` (`--report-only`)."""
+    if (out / "calibration.json").exists():
+        (out / "calibration.md").write_text(calibration_markdown(json.loads((out / "calibration.json").read_text())))
+    if (out / "ledger.json").exists():
+        ledger = json.loads((out / "ledger.json").read_text())
+        (out / "claims.md").write_text(markdown(ledger))
+        write_plots(ledger, out)
+    summary.rebuild(out, name)
+
+
+def load_ledger(out: Path, name: str, protocol: dict, tasks: list[str], methods: list[str]) -> dict:
+    """The ledger in `out` (or a new one) with this run's tasks and methods added and each task's training setting:
+    the calibration's choice, else the protocol's default."""
     chosen = load_json(out / "calibration.json", {"chosen": {}})["chosen"]
-    path = out / "ledger.json"
-    results = load_json(path, {"cells": {}, "robustness": {}, "diagnostics": {}})
+    results = load_json(out / "ledger.json", {"cells": {}, "robustness": {}, "diagnostics": {}})
     results.update(
         protocol=name,
         protocol_settings=protocol,
@@ -213,138 +206,189 @@ def main(argv: list[str] | None = None) -> None:
                 "steps": protocol["steps"],
                 "source": "protocol default",
             }
+    return results
 
-    lock = threading.Lock()
 
-    def save(message: str) -> None:
-        with lock:
-            results["provenance"] = run.finish()
-            path.write_text(json.dumps(results, indent=2))
-            (out / "claims.md").write_text(markdown(results))
-            summary.write(out, name, summary.success_section(results))
-            write_plots(results, out)
+class CellRun:
+    """The cells of one run: those not yet done (`pending`), how each is computed, and the ledger every finished cell
+    is saved to (with the report, the plots and the shared-schema summary)."""
+
+    def __init__(self, work: Path, protocol: dict, name: str, out: Path, results: dict, invocation: provenance.Run):
+        self.work, self.protocol, self.name, self.out = work, protocol, name, out
+        self.results, self.invocation = results, invocation
+        self.settings = results["settings"]
+        self.lock = threading.Lock()
+        self.pending: list[tuple] = []  # (table, keys, task, fn, needs) of every cell not yet done under its task's
+        # setting; `needs`: ("train", method, task) or ("heterogeneous",), what must be trained before its evaluation
+        self.table_order: dict[int, list[str]] = {}  # id(table) -> its cells' keys in table order (any finish order)
+        self.train_seconds: dict[tuple[str, str], float | None] = {}
+        self.failed: list[str] = []  # cells whose run raised; the others go on
+        self.hetero_task: str | None = None  # the heterogeneous stage's task, when it is queued
+
+    def save(self, message: str) -> None:
+        with self.lock:
+            self.results["provenance"] = self.invocation.finish()
+            (self.out / "ledger.json").write_text(json.dumps(self.results, indent=2))
+            (self.out / "claims.md").write_text(markdown(self.results))
+            summary.write(self.out, self.name, summary.success_section(self.results))
+            write_plots(self.results, self.out)
             print(f"reproduce: {message}", flush=True)
 
-    def setting_of(task: str) -> dict:
-        return {k: v for k, v in settings[task].items() if k != "source"}
+    def setting_of(self, task: str) -> dict:
+        return {k: v for k, v in self.settings[task].items() if k != "source"}
 
-    pending = []  # (table, keys, task, fn, needs) of every cell not yet done under its task's setting; `needs`:
-    # ("train", method, task) or ("heterogeneous",), what must be trained before its evaluation
-
-    table_order: dict[int, list[str]] = {}  # id(table) -> its cells' keys in table order (cells finish in any order)
-
-    def cell(table: dict, keys: list[str], task: str, fn, needs: tuple) -> None:
+    def cell(self, table: dict, keys: list[str], task: str, fn, needs: tuple) -> None:
+        """Queue the cell `keys` of `table` unless the ledger has it under the task's setting."""
         *parents, last = keys
         for k in parents:
             table = table.setdefault(k, {})
-        table_order.setdefault(id(table), []).append(last)
-        if table.get(last, {}).get("setting") == setting_of(task):
+        self.table_order.setdefault(id(table), []).append(last)
+        if table.get(last, {}).get("setting") == self.setting_of(task):
             print(f"reproduce: {' / '.join(keys)} done, skipped", flush=True)
         else:
-            pending.append((table, keys, task, fn, needs))
+            self.pending.append((table, keys, task, fn, needs))
 
-    train_seconds: dict[tuple[str, str], float | None] = {}
-
-    def train(method: str, task: str) -> Path:
-        checkpoint, seconds = cells.train(work, protocol, method, task, setting_of(task))
+    def train(self, method: str, task: str) -> Path:
+        checkpoint, seconds = cells.train(self.work, self.protocol, method, task, self.setting_of(task))
         if seconds is not None:
-            train_seconds[(trained_by(method), task)] = seconds
+            self.train_seconds[(trained_by(method), task)] = seconds
         return checkpoint
 
-    def nominal(method: str, task: str) -> dict:
-        checkpoint = train(method, task)
-        result = cells.evaluate(
-            work, protocol, method, task, checkpoint, settings[task]["difficulty"], protocol["eval"]["episodes"]
-        )
-        seconds = train_seconds.get((trained_by(method), task)) if method == trained_by(method) else None
-        return {**result, "train_seconds": seconds, "checkpoint": str(checkpoint.relative_to(work))}
+    def evaluate(self, method: str, task: str, perturbation: str | None = None) -> dict:
+        """`method` on `task` (nominal, or under `perturbation`) from its checkpoint, trained first if needed."""
+        return cells.evaluate(self.work, self.protocol, method, task, self.train(method, task),
+                              self.settings[task]["difficulty"], self.protocol["eval"]["episodes"], perturbation)
 
-    for method in methods if "main" in args.stages else []:
-        for task in tasks:
-            cell(results["cells"], [method, task], task, lambda m=method, t=task: nominal(m, t),
-                 ("train", trained_by(method), task))
+    def nominal(self, method: str, task: str) -> dict:
+        checkpoint = self.train(method, task)
+        result = cells.evaluate(self.work, self.protocol, method, task, checkpoint, self.settings[task]["difficulty"],
+                                self.protocol["eval"]["episodes"])
+        seconds = self.train_seconds.get((trained_by(method), task)) if method == trained_by(method) else None
+        return {**result, "train_seconds": seconds, "checkpoint": str(checkpoint.relative_to(self.work))}
 
-    rob = protocol["robustness"]
-    for method in (m for m in rob["methods"] if m in methods and "robustness" in args.stages):
-        for task in (t for t in rob["tasks"] if t in tasks):
-            for pert in rob["perturbations"]:
+    def diagnose(self, task: str, perturbation: str | None) -> dict:
+        diag = self.protocol["diagnostics"]
+        return rollout_diagnostics(self.train("hemidiff", task), self.protocol, task, self.settings[task]["difficulty"],
+                                   diag["seed"], perturbation)
 
-                def perturbed(m=method, t=task, x=pert):
-                    return cells.evaluate(
-                        work, protocol, m, t, train(m, t), settings[t]["difficulty"], protocol["eval"]["episodes"], x
-                    )
-
-                cell(results["robustness"], [method, task, pert], task, perturbed, ("train", trained_by(method), task))
-
-    hetero = protocol.get("heterogeneous")
-    hetero = hetero if hetero and hetero["task"] in tasks and "hemidiff" in methods and "heterogeneous" in args.stages else None
-    if hetero:
-        for row in heterogeneous.ROWS:
-            cell(
-                results.setdefault("heterogeneous", {}), [hetero["task"], row], hetero["task"],
-                lambda r=row: heterogeneous.evaluate_row(work, protocol, hetero["task"], setting_of(hetero["task"]), r),
-                ("heterogeneous",),
-            )
-        for row in heterogeneous.ROUTED:
-            cell(
-                results.setdefault("heterogeneous_router", {}), [hetero["task"], row], hetero["task"],
-                lambda r=row: heterogeneous.router_weights(work, protocol, hetero["task"], setting_of(hetero["task"]), r),
-                ("heterogeneous",),
-            )
-
-    if "hemidiff" in methods and "diagnostics" in args.stages:
-        diag = protocol["diagnostics"]
-        for task in tasks:
-            cases = [None] + ([diag["perturbation"]] if diag.get("perturbation") and task == diag["router_plot_task"] else [])
-            for pert in cases:
-
-                def diagnose(t=task, x=pert):
-                    checkpoint = train("hemidiff", t)
-                    return rollout_diagnostics(checkpoint, protocol, t, settings[t]["difficulty"], diag["seed"], x)
-
-                cell(results["diagnostics"], [task, pert or "nominal"], task, diagnose, ("train", "hemidiff", task))
-
-    failed: list[str] = []  # cells whose run raised; the others go on
-
-    def complete(table: dict, keys: list[str], task: str, fn, needs: tuple, ready=None) -> None:
+    def complete(self, table: dict, keys: list[str], task: str, fn, needs: tuple, ready=None) -> None:
         """Run one cell (after `ready`, the future of what it needs, when given) and save it."""
         try:
             if ready is not None:
                 ready.result()
-            value = {**fn(), "setting": setting_of(task)}
+            value = {**fn(), "setting": self.setting_of(task)}
         except RuntimeError as err:  # a CLI run failed (`cells.run`; the message names its log)
-            with lock:
-                failed.append(f"{' / '.join(keys)}: {str(err).splitlines()[0]}")
+            with self.lock:
+                self.failed.append(f"{' / '.join(keys)}: {str(err).splitlines()[0]}")
             print(f"reproduce: {' / '.join(keys)} FAILED: {err}", flush=True)
             return
-        with lock:
+        with self.lock:
             table[keys[-1]] = value
-            rank = table_order[id(table)]
+            rank = self.table_order[id(table)]
             for k in sorted(table, key=lambda k: rank.index(k) if k in rank else len(rank)):
                 table[k] = table.pop(k)
-        save(" / ".join(keys))
+        self.save(" / ".join(keys))
 
-    if args.jobs > 1 and pending:
-        # Trainings first, `jobs` at a time (each task's demos once, before its trainings), then every cell, those
-        # whose checkpoints exist already first; a cell whose training is still running waits for it.
-        needed = list(dict.fromkeys(c[4] for c in pending))
-        with ThreadPoolExecutor(args.jobs) as pool:
-            list(pool.map(lambda t: cells.demos(work, protocol, t, settings[t]["difficulty"], settings[t]["demos"]), tasks))
-            trained = {n: n[0] == "train" and cells.trained(work, n[1], n[2], setting_of(n[2])) for n in needed}
+    def run_pending(self, jobs: int, tasks: list[str]) -> None:
+        """Every pending cell, one after another, or with `jobs` workers: trainings first, `jobs` at a time (each
+        task's demos once, before its trainings), then every cell, those whose checkpoints exist already first; a
+        cell whose training is still running waits for it."""
+        if jobs <= 1 or not self.pending:
+            for c in self.pending:
+                self.complete(*c)
+            return
+        needed = list(dict.fromkeys(c[4] for c in self.pending))
+        with ThreadPoolExecutor(jobs) as pool:
+            list(pool.map(lambda t: cells.demos(self.work, self.protocol, t, self.settings[t]["difficulty"],
+                                                self.settings[t]["demos"]), tasks))
+            trained = {n: n[0] == "train" and cells.trained(self.work, n[1], n[2], self.setting_of(n[2]))
+                       for n in needed}
             ready = {
-                n: pool.submit(train, n[1], n[2]) if n[0] == "train" else
-                pool.submit(heterogeneous.checkpoints, work, protocol, hetero["task"], setting_of(hetero["task"]), args.jobs)
+                n: pool.submit(self.train, n[1], n[2]) if n[0] == "train" else
+                pool.submit(heterogeneous.checkpoints, self.work, self.protocol, self.hetero_task,
+                            self.setting_of(self.hetero_task), jobs)
                 for n in sorted(needed, key=lambda n: trained[n])  # trainings to run first
             }
-            queue = sorted(pending, key=lambda c: not trained[c[4]])
-            for job in [pool.submit(complete, *c, ready[c[4]]) for c in queue]:
+            queue = sorted(self.pending, key=lambda c: not trained[c[4]])
+            for job in [pool.submit(self.complete, *c, ready[c[4]]) for c in queue]:
                 job.result()
-    else:
-        for c in pending:
-            complete(*c)
-    save("report regenerated")
-    if failed:
-        sys.exit("reproduce: these cells failed (rerun the same command to retry them):\n  " + "\n  ".join(failed))
+
+
+def queue_main(r: CellRun, methods: list[str], tasks: list[str]) -> None:
+    """The success table: every method on every task."""
+    for method in methods:
+        for task in tasks:
+            r.cell(r.results["cells"], [method, task], task, lambda m=method, t=task: r.nominal(m, t),
+                   ("train", trained_by(method), task))
+
+
+def queue_robustness(r: CellRun, methods: list[str], tasks: list[str]) -> None:
+    """The robustness table: the protocol's methods and tasks under each perturbation, from the nominal checkpoints."""
+    rob = r.protocol["robustness"]
+    for method in (m for m in rob["methods"] if m in methods):
+        for task in (t for t in rob["tasks"] if t in tasks):
+            for pert in rob["perturbations"]:
+                r.cell(r.results["robustness"], [method, task, pert], task,
+                       lambda m=method, t=task, x=pert: r.evaluate(m, t, x), ("train", trained_by(method), task))
+
+
+def queue_heterogeneous(r: CellRun, task: str) -> None:
+    """The heterogeneous-data rows on `task` and the router traces of those whose router was trained."""
+    r.hetero_task = task
+    for row in heterogeneous.ROWS:
+        r.cell(r.results.setdefault("heterogeneous", {}), [task, row], task,
+               lambda x=row: heterogeneous.evaluate_row(r.work, r.protocol, task, r.setting_of(task), x),
+               ("heterogeneous",))
+    for row in heterogeneous.ROUTED:
+        r.cell(r.results.setdefault("heterogeneous_router", {}), [task, row], task,
+               lambda x=row: heterogeneous.router_weights(r.work, r.protocol, task, r.setting_of(task), x),
+               ("heterogeneous",))
+
+
+def queue_diagnostics(r: CellRun, tasks: list[str]) -> None:
+    """HemiDiff's router weights over one episode per task (and under the protocol's perturbation on its plot task)."""
+    diag = r.protocol["diagnostics"]
+    for task in tasks:
+        perturbed = diag.get("perturbation") and task == diag["router_plot_task"]
+        cases = [None] + ([diag["perturbation"]] if perturbed else [])
+        for pert in cases:
+            r.cell(r.results["diagnostics"], [task, pert or "nominal"], task, lambda t=task, x=pert: r.diagnose(t, x),
+                   ("train", "hemidiff", task))
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    args, invocation = parse_args(argv), provenance.start("reproduce", argv)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    if args.jobs > 1:  # runs at once share the cores; more threads than cores each slows every one of them
+        os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.jobs)))
+    protocol, name = load_protocol(args.protocol)
+    tasks = [t for t in protocol["tasks"] if not args.tasks or t in args.tasks]
+    methods = [m for m in protocol["methods"] if not args.methods or m in args.methods]
+    work = (args.workdir or Path("runs/reproduce") / name).resolve()
+    out = args.results or BENCHMARKS / "results" / "reproduce" / name
+    out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:
+        return rebuild_reports(out, name)
+    if args.calibrate:
+        return calibrate(work, protocol, name, tasks, out, invocation)
+    if args.budget:
+        return project_budget(work / "budget", protocol, name, tasks, methods, out, invocation, args.jobs)
+
+    r = CellRun(work, protocol, name, out, load_ledger(out, name, protocol, tasks, methods), invocation)
+    if "main" in args.stages:
+        queue_main(r, methods, tasks)
+    if "robustness" in args.stages:
+        queue_robustness(r, methods, tasks)
+    hetero = protocol.get("heterogeneous")
+    if hetero and hetero["task"] in tasks and "hemidiff" in methods and "heterogeneous" in args.stages:
+        queue_heterogeneous(r, hetero["task"])
+    if "hemidiff" in methods and "diagnostics" in args.stages:
+        queue_diagnostics(r, tasks)
+    r.run_pending(args.jobs, tasks)
+    r.save("report regenerated")
+    if r.failed:
+        sys.exit("reproduce: these cells failed (rerun the same command to retry them):\n  " + "\n  ".join(r.failed))
 
 
 if __name__ == "__main__":

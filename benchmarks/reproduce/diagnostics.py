@@ -1,6 +1,6 @@
 """HemiDiff diagnostics over one episode: per-arm router weights and the experts' agreement, chunk by chunk.
 
-Runs LeRobot's evaluation loop through `lerobot_hemidiff.router_trace`, which reads what the policy records per chunk
+Runs LeRobot's evaluation loop through `lerobot_hemidiff.workflows.router_trace`, which reads what the policy records per chunk
 (`last_info`: router weights, `expert_cosine` = pairwise cosine of the experts' predictions along the chunk's reverse
 diffusion).
 """
@@ -36,7 +36,7 @@ def rollout_diagnostics(
 ) -> dict:
     """One episode of `task` (env and torch seeded with `seed`) with a HemiDiff checkpoint: router weights per arm
     and the experts' pairwise agreement, per chunk and averaged over the episode (`router_trace.trace`)."""
-    from lerobot_hemidiff import router_trace
+    from lerobot_hemidiff.workflows import router_trace
 
     episode = router_trace.trace(env_config(protocol, task, difficulty, perturbation), checkpoint, seed)
     return {"task": task, "perturbation": perturbation, **episode}

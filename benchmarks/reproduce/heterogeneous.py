@@ -17,7 +17,9 @@ import sys
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from lerobot_hemidiff.cli.compose import STATS_PATH, UNSHARED_STATS_PATH
+from lerobot.datasets.utils import STATS_PATH
+
+from lerobot_hemidiff.workflows.compose import UNSHARED_STATS_PATH
 
 from . import cells
 from .diagnostics import rollout_diagnostics

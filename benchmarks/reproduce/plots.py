@@ -60,6 +60,6 @@ def write_plots(results: dict, out: Path) -> None:
     cases = results.get("diagnostics", {}).get(results["protocol_settings"]["diagnostics"]["router_plot_task"], {})
     cases = {k: v for k, v in cases.items() if v["chunks"]}
     if cases:
-        from lerobot_hemidiff import router_trace
+        from lerobot_hemidiff.workflows import router_trace
 
         router_trace.plot(cases, out / "router_weights.png", next(iter(cases.values()))["task"])

@@ -232,7 +232,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
         if isinstance(guide, ChunkGuide) and guide.history:
             self.last_info["coordination_energy_first_step"] = guide.history[0].energy.detach().cpu()
             self.last_info["coordination_energy_final"] = guide.energy(actions).detach().cpu()
-        self.last_info["chunk_seconds"] = time.perf_counter() - began  # a new dict per chunk (lerobot_hemidiff.rollout)
+        self.last_info["chunk_seconds"] = time.perf_counter() - began  # a new dict per chunk (lerobot_hemidiff.workflows.rollout)
         start = self.config.n_obs_steps - 1
         return actions[:, start : start + self.config.n_action_steps]
 

@@ -150,7 +150,7 @@ class MoveLeaderOnRetry:
 def test_recorder_on_bi_gello_refuses_a_far_start_then_records(ports, tmp_path, capsys):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    from lerobot_hemidiff.cli.record import RecordConfig, record
+    from lerobot_hemidiff.workflows.record import RecordConfig, record
 
     leader = make_leader(ports, tmp_path)  # calibrate once, as `lerobot-calibrate` would
     leader.connect(calibrate=False)

@@ -11,7 +11,7 @@ import pytest
 from gym_bimanual.robot import HOME_QPOS
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_hemidiff.cli.record import RecordConfig, ScriptedControls, record
+from lerobot_hemidiff.workflows.record import RecordConfig, ScriptedControls, record
 from lerobot_hemidiff.dataset_writer import DemoWriter
 
 REPO = "local/gym_bimanual_teleop"

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from lerobot_hemidiff.cli.record import (
+from lerobot_hemidiff.workflows.record import (
     AutoControls,
     ReplayOperator,
     ScriptedControls,
@@ -97,7 +97,7 @@ def test_keyboard_controls_read_single_keys_from_a_terminal():
     import os
     import termios
 
-    from lerobot_hemidiff.cli.record import KeyboardControls
+    from lerobot_hemidiff.workflows.record import KeyboardControls
 
     master, slave = os.openpty()
     with os.fdopen(slave, "r") as terminal:
@@ -114,7 +114,7 @@ def test_keyboard_controls_read_single_keys_from_a_terminal():
 
 
 def test_keyboard_controls_need_a_terminal(tmp_path):
-    from lerobot_hemidiff.cli.record import KeyboardControls
+    from lerobot_hemidiff.workflows.record import KeyboardControls
 
     with open(tmp_path / "f", "w+") as not_a_tty, pytest.raises(RuntimeError, match="--controls=auto"):
         KeyboardControls(not_a_tty)

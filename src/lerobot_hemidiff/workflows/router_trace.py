@@ -12,9 +12,9 @@ from __future__ import annotations
 import itertools
 from pathlib import Path
 
-from . import rollout
+from gym_bimanual.constants import ARMS
 
-ARMS = ("left", "right")
+from lerobot_hemidiff.workflows import rollout
 
 
 def trace(env_cfg, checkpoint: Path, seed: int, **policy_overrides) -> dict:
