@@ -19,6 +19,7 @@ ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "OMP_NUM_T
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(660)  # above its CLI run's own limit
 def test_two_process_cpu_accelerate_launch_trains_hemidiff_and_saves_a_checkpoint(tmp_path):
     root = write_tiny_dataset(tmp_path / "data")
     out_dir = tmp_path / "train"

@@ -177,6 +177,7 @@ def test_cli_reports_bad_arguments_as_errors(experts, tmp_path, capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(660)  # above its CLI run's own limit
 def test_router_only_training_through_lerobot_train_leaves_experts_bitwise_unchanged(experts, dataset, tmp_path):
     composed = tmp_path / "composed"
     subprocess.run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--expert", f"rgb={experts['rgb'][1]}",

@@ -158,6 +158,7 @@ TASKS = ["LiftTray-v0", "Handover-v0", "PegInHole-v0", "OccludedRetrieve-v0"]
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(460)  # above its CLI run's own limit
 def test_lerobot_eval_runs_an_episode_of_each_task(tmp_path):
     write_tiny_diffusion_policy(tmp_path / "policy")
     runs = [

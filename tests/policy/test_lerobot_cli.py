@@ -24,6 +24,7 @@ def test_lerobot_train_help_lists_hemidiff_fields():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(660)  # above its CLI run's own limit
 def test_lerobot_train_trains_and_checkpoint_predicts(tmp_path):
     root = write_tiny_dataset(tmp_path / "data")
     out_dir = tmp_path / "train"

@@ -125,6 +125,7 @@ def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path,
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(660)  # above its CLI run's own limit
 def test_recorded_dataset_trains_with_lerobot_diffusion(tmp_path):
     """lerobot's diffusion needs an image or environment state, so the tiny config has one small camera."""
     root = tmp_path / "ds"
