@@ -11,14 +11,17 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks import provenance, runner, schema
-from lerobot_hemidiff import rollout
+from lerobot_hemidiff.workflows import rollout
 
 
 def test_provenance_records_the_checkout_packages_cpu_and_load():
     record = provenance.start("env_speed", ["--steps", "3"]).finish(extra_field=1)
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT,
-                          check=True).stdout
-    assert record["git_commit"] == head.strip() and isinstance(record["git_dirty"], bool)
+    head, status = (subprocess.run(["git", *args], capture_output=True, text=True, cwd=ROOT, check=False)
+                    for args in (["rev-parse", "--short", "HEAD"], ["status", "--porcelain", "--untracked-files=no"]))
+    if head.returncode:  # outside a git checkout: recorded as unknown
+        assert record["git_commit"] == "" and record["git_dirty"] is None
+    else:
+        assert record["git_commit"] == head.stdout.strip() and record["git_dirty"] is bool(status.stdout.strip())
     assert record["command"] == "python -m benchmarks.env_speed --steps 3"
     assert record["packages"]["torch"] and record["packages"]["lerobot"]
     assert record["cpu"]["cores"] >= 1 and len(record["load_average_before"]) == 3

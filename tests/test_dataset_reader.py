@@ -1,6 +1,8 @@
-"""The fast LeRobotDataset reader returns exactly what LeRobot's reader returns; it can be switched off; bad data
-gets an error that names the feature or the file."""
+"""The fast LeRobotDataset reader returns exactly what LeRobot's reader returns (HemiDiff's windows and those of
+LeRobot's act, diffusion and vqbet; images, videos and depth maps; in DataLoader workers started by spawn or fork); it
+can be switched off; bad data gets an error that names the feature or the file."""
 
+import importlib
 import json
 import logging
 import os
@@ -8,11 +10,16 @@ import shutil
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
+from lerobot.configs import RGBEncoderConfig
 from lerobot.datasets.dataset_reader import DatasetReader
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.datasets.factory import resolve_delta_timestamps
+from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
+from lerobot.policies.factory import make_policy_config
 from tiny_dataset import FEATURES, write_tiny_dataset
+from torch.utils.data import DataLoader
 from torchvision.transforms import v2
 
 from lerobot_hemidiff import dataset_reader
@@ -46,6 +53,7 @@ def read_all(root, fast: bool, **kwargs) -> list[dict]:
 
 
 def assert_same_samples(expected: list[dict], actual: list[dict]) -> None:
+    """The same samples (or batches): keys in the same order, tensors of the same dtype, shape and values."""
     assert len(expected) == len(actual)
     for i, (want, got) in enumerate(zip(expected, actual, strict=True)):
         assert list(got) == list(want), f"sample {i}: keys differ"
@@ -121,10 +129,12 @@ def test_switch_off_reaches_a_fresh_process_that_imports_the_plugin():
         "import lerobot_hemidiff\nfrom lerobot.datasets.dataset_reader import DatasetReader\n"
         "print(DatasetReader.get_item.__module__)"
     )
-    for value, module in (("0", "lerobot.datasets.dataset_reader"), ("1", "lerobot_hemidiff.dataset_reader")):
-        out = subprocess.run([sys.executable, "-c", code], env=os.environ | {SWITCH: value}, capture_output=True,
-                             text=True, check=True)
-        assert out.stdout.strip().splitlines()[-1] == module
+    expected = {"0": "lerobot.datasets.dataset_reader", "1": "lerobot_hemidiff.dataset_reader"}
+    runs = {value: subprocess.Popen([sys.executable, "-c", code], env=os.environ | {SWITCH: value},
+                                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for value in expected}
+    for value, module in expected.items():
+        out, _ = runs[value].communicate(timeout=300)
+        assert runs[value].returncode == 0 and out.strip().splitlines()[-1] == module
 
 
 def test_other_lerobot_versions_keep_lerobots_reader(monkeypatch):
@@ -185,3 +195,106 @@ def test_a_corrupt_parquet_file_is_named(root, tmp_path):
     broken = broken_copy(root, tmp_path, truncate)
     with pytest.raises(ValueError, match=r"cannot read dataset file .*broken/data/chunk-000/file-000\.parquet"):
         LeRobotDataset("local/tiny", root=broken)[0]
+
+
+VIDEO_FEATURES = {
+    "observation.state": {"dtype": "float32", "shape": (4,), "names": None},
+    "observation.images.front": {"dtype": "video", "shape": (16, 16, 3), "names": ["height", "width", "channels"]},
+    "observation.images.depth": {"dtype": "image", "shape": (16, 16, 1), "names": ["height", "width", "channels"],
+                                 "info": {"is_depth_map": True}},
+    "observation.images.depth_video": {"dtype": "video", "shape": (16, 16, 1),
+                                       "names": ["height", "width", "channels"], "info": {"is_depth_map": True}},
+    "action": {"dtype": "float32", "shape": (4,), "names": None},
+}
+"""LeRobot's own camera kinds: an RGB mp4, a depth map stored as images (float metres, TIFF) and one stored as a
+depth video (uint16 millimetres, 12-bit HEVC)."""
+
+
+@pytest.fixture(scope="module")
+def video_root(tmp_path_factory):
+    """2 episodes of 10 frames written by LeRobot with `use_videos=True` (H.264: SVT-AV1 cannot encode 16x16)."""
+    root = tmp_path_factory.mktemp("video") / "tiny"
+    dataset = LeRobotDataset.create(repo_id="local/tiny", fps=10, features=VIDEO_FEATURES, root=root,
+                                    use_videos=True, rgb_encoder=RGBEncoderConfig(vcodec="h264"))
+    rng = np.random.default_rng(0)
+    for _ in range(2):
+        for _ in range(10):
+            dataset.add_frame({
+                "observation.state": rng.standard_normal(4).astype(np.float32),
+                "observation.images.front": rng.integers(0, 255, (16, 16, 3), dtype=np.uint8),
+                "observation.images.depth": rng.uniform(0.2, 2.0, (16, 16, 1)).astype(np.float32),
+                "observation.images.depth_video": rng.integers(200, 2000, (16, 16, 1)).astype(np.uint16),
+                "action": rng.standard_normal(4).astype(np.float32),
+                "task": "lift the tray",
+            })
+        dataset.save_episode()
+    dataset.finalize()
+    return root
+
+
+def lerobot_windows(policy_type: str, root) -> dict[str, list[float]] | None:
+    """The delta_timestamps lerobot-train gives LeRobot's `policy_type` (its default config) on this dataset."""
+    return resolve_delta_timestamps(make_policy_config(policy_type), LeRobotDatasetMetadata("local/tiny", root=root))
+
+
+@pytest.mark.parametrize("policy_type", ["act", "diffusion", "vqbet"])
+def test_lerobot_policies_windows_over_video_and_depth_equal_lerobots_reader(video_root, policy_type):
+    windows = lerobot_windows(policy_type, video_root)
+    transforms = v2.Compose([v2.ColorJitter(brightness=0.5), v2.RandomResizedCrop((12, 12), (0.8, 1.0))])
+    kwargs = dict(delta_timestamps=windows, video_backend="pyav", image_transforms=transforms)
+    stock = read_all(video_root, fast=False, **kwargs)
+    fast = read_all(video_root, fast=True, **kwargs)
+    assert_same_samples(stock, fast)
+    dataset = LeRobotDataset("local/tiny", root=video_root, **kwargs)
+    dataset[0]
+    assert isinstance(dataset.reader._hemidiff_store, ColumnStore)  # the video dataset is on the fast path
+    frames = dataset.meta.episodes[0]["dataset_to_index"]
+    if policy_type == "act":  # no observation window: one frame per camera; a 100-action chunk padded past the end
+        assert stock[0]["observation.images.front"].shape == (3, 12, 12)
+        assert stock[0]["action_is_pad"].tolist() == [False] * frames + [True] * (100 - frames)
+    else:
+        steps = len(windows["observation.state"])
+        assert stock[0]["observation.images.depth_video"].shape == (steps, 1, 16, 16)
+        assert stock[0]["observation.images.front_is_pad"].tolist() == [True] * (steps - 1) + [False]
+        assert stock[frames]["observation.state_is_pad"].tolist() == [True] * (steps - 1) + [False]
+    depth = stock[3]["observation.images.depth"]  # stored in metres, read in LeRobot's default millimetres
+    assert depth.dtype == torch.float32 and 200 <= depth.min() and depth.max() <= 2000
+
+
+PROBE = '''"""A DataLoader worker's collate: the batch, the worker and the class of the store its copy of the dataset
+read with. Imports LeRobot's and torch's modules only, as lerobot-train's spawned workers do."""
+import torch
+from torch.utils.data import default_collate
+
+
+def collate(samples):
+    worker = torch.utils.data.get_worker_info()
+    store = getattr(worker.dataset.reader, "_hemidiff_store", None)
+    return default_collate(samples), worker.id, type(store).__name__
+'''
+
+
+@pytest.fixture(scope="module")
+def probe(tmp_path_factory):
+    """The `PROBE` module, importable here and in spawned workers (which inherit `sys.path`)."""
+    folder = tmp_path_factory.mktemp("probe")
+    (folder / "reader_probe.py").write_text(PROBE)
+    sys.path.insert(0, str(folder))
+    yield importlib.import_module("reader_probe")
+    sys.path.remove(str(folder))
+
+
+@pytest.mark.parametrize("context", ["spawn", "fork"])  # lerobot-train's default; Python's default on Linux
+def test_dataloader_workers_read_through_the_fast_reader_the_batches_of_lerobots(video_root, probe, context):
+    windows = lerobot_windows("diffusion", video_root)
+    dataset_reader.uninstall()
+    stock = list(DataLoader(LeRobotDataset("local/tiny", root=video_root, delta_timestamps=windows,
+                                           video_backend="pyav"), batch_size=3))
+    dataset_reader.install()
+    dataset = LeRobotDataset("local/tiny", root=video_root, delta_timestamps=windows, video_backend="pyav")
+    fast = list(DataLoader(dataset, batch_size=3, num_workers=2, multiprocessing_context=context,
+                           collate_fn=probe.collate))
+    assert {worker for _, worker, _ in fast} == {0, 1}
+    assert [store for _, _, store in fast] == ["ColumnStore"] * len(fast)
+    assert len(stock) == 7
+    assert_same_samples(stock, [batch for batch, _, _ in fast])

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -82,6 +83,18 @@ def test_budget_projects_from_measured_rates(tmp_path):
     assert f"| **total** | | **{total:.2f}** |" in budget.markdown(projection)
     assert f"| **wall time with `--jobs 2`** (the runs spread over 2 workers, each at the probed 1-thread rates) | | **{total / 2:.2f}** |" in budget.markdown(projection)
     assert "wall time with" not in budget.markdown({**projection, "jobs": 1})
+
+
+def test_the_micro_protocol_samples_as_the_cpu_protocol_does():
+    """The test-sized run exercises the cpu protocol's sampling: the clean chunk predicted, DDIM skipping timesteps."""
+    protocols = {name: json.loads((ROOT / "benchmarks" / "protocols" / f"{name}.json").read_text()) for name in
+                 ("cpu", "micro")}
+    for policy in ("hemidiff", "diffusion"):
+        cpu, micro = (json.loads((ROOT / protocols[name]["configs"][policy]).read_text())["policy"]
+                      for name in ("cpu", "micro"))
+        assert (micro["prediction_type"], micro["noise_scheduler_type"]) == (
+            cpu["prediction_type"], cpu["noise_scheduler_type"]) == ("sample", "DDIM"), policy
+        assert micro["num_inference_steps"] < micro["num_train_timesteps"], policy
 
 
 def _synthetic(rates: dict[str, float], dropped: dict[str, float]) -> dict:
@@ -192,9 +205,12 @@ def test_micro_end_to_end_and_resume(tmp_path):
     for method in ("diffusion", "hemidiff"):
         c = results["cells"][method][task]
         assert c["n"] == 1 and len(c["per_episode"]) == 1 and c["seeds"] == [100000]
-        assert 0 <= c["ci95"][0] <= c["success_rate"] <= c["ci95"][1] <= 1
+        assert c["successes"] == sum(c["per_episode"]) and c["success_rate"] == c["successes"] / c["n"]
+        assert c["ci95"] == list(wilson(c["successes"], c["n"]))
         assert c["setting"] == {"difficulty": "easy", "demos": 2, "steps": 2}
         assert (work / c["checkpoint"] / "model.safetensors").exists()
+        trained = json.loads((work / c["checkpoint"] / "config.json").read_text())  # the cpu protocol's sampling
+        assert (trained["prediction_type"], trained["noise_scheduler_type"]) == ("sample", "DDIM")
         dropped = results["robustness"][method][task]["modality_dropped"]
         assert dropped["n"] == 1 and "pointcloud" in dropped["env_modalities"]
     for rgb_policy in ("diffusion", "act", "vqbet"):  # LeRobot's own, trained offline (no backbone download)
@@ -209,7 +225,9 @@ def test_micro_end_to_end_and_resume(tmp_path):
     for arm in ("left", "right"):
         assert sum(diag["router_weights_mean"][arm].values()) == pytest.approx(1.0, abs=1e-4)
         assert all(len(c[arm]) == 4 for c in diag["chunks"])
-    assert len(diag["expert_cosine_mean"]) == 6 and all(-1 <= v <= 1 for v in diag["expert_cosine_mean"].values())
+    pairs = [f"{a}|{b}" for i, a in enumerate(diag["expert_names"]) for b in diag["expert_names"][i + 1:]]
+    assert list(diag["expert_cosine_mean"]) == pairs
+    assert all(math.isfinite(v) and abs(v) < 1 - 1e-6 for v in diag["expert_cosine_mean"].values())  # they differ
     dropped = results["diagnostics"][task]["modality_dropped"]
     assert dropped["perturbation"] == "modality_dropped" and len(dropped["chunks"]) == len(diag["chunks"]) == 3
     # the dropped point cloud is masked: no router weight on it in any chunk
@@ -230,10 +248,8 @@ def test_micro_end_to_end_and_resume(tmp_path):
         assert sum(trace["router_weights_mean"]["left"].values()) == pytest.approx(1.0, abs=1e-4)
     report = (out / "claims.md").read_text()
     assert "## Heterogeneous data on LiftTray-v0" in report and "| HemiDiff: the same experts, fixed equal weights |" in report
-    assert (
-        "| DP (LeRobot diffusion, RGB) | 0% [0, 79] (n=1) |" in report
-        or "| DP (LeRobot diffusion, RGB) | 100%" in report
-    )
+    dp = {0: "0% [0, 79]", 1: "100% [21, 100]"}[results["cells"]["diffusion"][task]["successes"]]  # Wilson, n=1
+    assert f"| DP (LeRobot diffusion, RGB) | {dp} (n=1) |" in report
     # rows of the success table, the robustness table and its change from nominal
     assert sum(line.startswith("| HemiDiff (full) |") for line in report.splitlines()) == 3
     assert "## Targets" in report

@@ -19,7 +19,9 @@ of a kind the store does not hold (strings, language columns, nullable columns),
 
 The replacement is written for `SUPPORTED_LEROBOT`; on any other version `install()` leaves LeRobot alone. Set
 `HEMIDIFF_FAST_DATASET=0` to use LeRobot's reader. Installed when `lerobot_hemidiff` is imported, i.e. in every
-LeRobot CLI through the plugin discovery.
+LeRobot CLI through the plugin discovery. That discovery runs in the CLI's main process only, so a reader pickled into
+a spawned DataLoader worker (lerobot-train's default start method) is rebuilt by `rebuild_reader`, whose import
+installs the fast reader in the worker too; its store stays behind (each process builds its own).
 """
 
 from __future__ import annotations
@@ -50,7 +52,9 @@ SWITCH = "HEMIDIFF_FAST_DATASET"
 """Environment variable: `0` (or `false`, `off`) keeps LeRobot's own reader."""
 MEMORY_SHARE = 0.5
 """The array columns are held in memory only when they fit in this share of the available memory."""
-_STOCK = {"get_item": DatasetReader.get_item, "load": DatasetReader._load_hf_dataset}
+_STOCK = {
+    "get_item": DatasetReader.get_item, "load": DatasetReader._load_hf_dataset, "reduce": DatasetReader.__reduce__,
+}
 _announced = False
 
 
@@ -67,6 +71,7 @@ def install() -> bool:
         return False
     DatasetReader.get_item = read_item
     DatasetReader._load_hf_dataset = load_hf_dataset_naming_bad_files
+    DatasetReader.__reduce__ = reduce_reader
     return True
 
 
@@ -74,6 +79,20 @@ def uninstall() -> None:
     """Restore LeRobot's own reader methods."""
     DatasetReader.get_item = _STOCK["get_item"]
     DatasetReader._load_hf_dataset = _STOCK["load"]
+    DatasetReader.__reduce__ = _STOCK["reduce"]
+
+
+def reduce_reader(self: DatasetReader) -> tuple:
+    """Pickle a reader as `rebuild_reader(its attributes but the store)`: unpickling imports this module."""
+    return rebuild_reader, ({key: value for key, value in self.__dict__.items() if key != "_hemidiff_store"},)
+
+
+def rebuild_reader(state: dict) -> DatasetReader:
+    """The reader pickled by `reduce_reader`, in a process where importing `lerobot_hemidiff` installed the fast
+    reader (unless `SWITCH` keeps LeRobot's)."""
+    reader = DatasetReader.__new__(DatasetReader)
+    reader.__dict__.update(state)
+    return reader
 
 
 class ColumnStore:
