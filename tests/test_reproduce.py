@@ -191,6 +191,7 @@ def _run(work: Path, results: Path, *extra: str) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1860)  # above its two CLI runs' own limits
 def test_micro_end_to_end_and_resume(tmp_path):
     work, out = tmp_path / "work", tmp_path / "results"
     # the first run goes through the GPU protocol's script, two trainings / evaluations at a time
