@@ -141,7 +141,7 @@ def markdown(ledger: dict) -> str:
         "# Expert parity: HemiDiff's RGB expert against LeRobot diffusion-RGB",
         "",
         f"Protocol `{ledger['protocol']}`, {ledger.get('task')} {ledger.get('setting')}; every variant on the same "
-        f"demos, steps, batch and random crop ({ledger.get('crop_shape')}); evaluated on the protocol's fixed seeds. Generated from "
+        f"demos, steps, batch and random crop ({ledger.get('crop_shape', 'that of the protocol LeRobot diffusion config')}); evaluated on the protocol's fixed seeds. Generated from "
         "parity.json (`python -m benchmarks.reproduce.parity --report-only`).",
         "",
         "| variant | " + " | ".join(f"seed {s}" for s in seeds) + " | mean | min-max |",
