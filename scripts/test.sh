@@ -5,7 +5,8 @@ cd "$(dirname "$0")/.."
 bash scripts/setup.sh
 export MUJOCO_GL="${MUJOCO_GL:-egl}" HF_HUB_OFFLINE=1 WANDB_MODE=disabled
 set +e
-.venv/bin/python -m pytest "$@"
+# Two workers (pytest-xdist), one per core; `-n 0` runs the suite in one process.
+.venv/bin/python -m pytest -n 2 --dist worksteal "$@"
 status=$?
 set -e
 if [ "$status" -eq 5 ]; then
