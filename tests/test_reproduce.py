@@ -195,7 +195,8 @@ def _run(work: Path, results: Path, *extra: str) -> str:
 def test_micro_end_to_end_and_resume(tmp_path):
     work, out = tmp_path / "work", tmp_path / "results"
     # the first run goes through the GPU protocol's script, two trainings / evaluations at a time
-    env = {**os.environ, "PROTOCOL": "micro", "JOBS": "2", "WORKDIR": str(work), "OUT": str(tmp_path)}
+    env = {**os.environ, "PROTOCOL": "micro", "JOBS": "2", "WORKDIR": str(work), "OUT": str(tmp_path),
+           "TIMEOUT": "860"}  # run.sh's default (570 s, a device command's limit) is tight beside other tests
     done = subprocess.run(["bash", str(ROOT / "benchmarks" / "gpu" / "run.sh")], cwd=ROOT, env=env, check=False,
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
