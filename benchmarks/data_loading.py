@@ -49,12 +49,15 @@ CONFIGS = {
     "pointcloud, 128 points": (["pointcloud"], 128),
     "pointcloud, 256 points": (["pointcloud"], 256),
     "pointcloud, 512 points": (["pointcloud"], 512),
+    "pointcloud, 2048 points": (["pointcloud"], 2048),
     "pointcloud 256 + tactile": (["pointcloud", "tactile"], 256),
     "one 96x128 camera + pointcloud 128 + tactile": (["rgb", "pointcloud", "tactile"], 128),
 }
 """Name -> (modalities, points per cloud)."""
 DESCRIPTION = ("One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default "
-               "windows); median over spread-out frames; point clouds cropped as in the main job.")
+               "windows); median over spread-out frames; point clouds cropped as in the main job. 2048 points: a "
+               "dense cloud, as a DP3-style expert reads before its own crop and farthest-point sampling inside the "
+               "policy (whose cost per training step is in training_speed).")
 
 
 def record(root: Path, modalities: list[str], points: int, episodes: int) -> None:

@@ -1,5 +1,6 @@
 """Training speed, side by side in one run: samples/s and ms per step split into data and compute, with each step's
-FLOP floor, for LeRobot's `diffusion` and HemiDiff (1 tactile expert; 3 experts: camera, point cloud, tactile).
+FLOP floor, for LeRobot's `diffusion` and HemiDiff (1 tactile expert; 3 experts: camera, point cloud, tactile; 1
+point-cloud expert on a dense cloud, with and without DP3's crop + farthest-point sampling).
 
 Run from the repository root (about 20 minutes on the project's 2-core CPU):
 
@@ -7,8 +8,9 @@ Run from the repository root (about 20 minutes on the project's 2-core CPU):
     MUJOCO_GL=egl .venv/bin/python -m benchmarks.training_speed --workdir /tmp/t --tactile-episodes 2 \
         --camera-episodes 2 --steps 4 --log-freq 2 --batch-size 4 --repeats 1 --only 'main process$' --results /tmp/t
 
-1. Records two LiftTray datasets with `hemidiff-demos` (kept in the workdir and reused): the main job's (state +
-   16x16x4 tactile, `--tactile-episodes`) and a 3-modality one (one 96x128 `top` camera, 128-point cloud, tactile).
+1. Records three LiftTray datasets with `hemidiff-demos` (kept in the workdir and reused): the main job's (state +
+   16x16x4 tactile, `--tactile-episodes`), a 3-modality one (one 96x128 `top` camera, 128-point cloud, tactile) and a
+   dense-cloud one (a 2048-point cloud, the size of cloud a DP3 expert samples from; `--camera-episodes` each).
 2. Runs `lerobot-train` for `--steps` steps per configuration (one after another, nothing else running) and reads
    its own `data_s` / `updt_s` meters and loss, skipping the first logging window (start-up); `ms/step` is the wall
    time between the log lines, so it includes everything the loop does. The loader is LeRobot's (`stock`,
@@ -29,6 +31,8 @@ import os
 import re
 import time
 from pathlib import Path
+
+from gym_bimanual.constants import WORKSPACE_BOX
 
 from benchmarks import runner, schema
 from lerobot_hemidiff.workflows.main_job import MainJob, MainJobOptions
@@ -53,10 +57,17 @@ UPDATE_COLUMNS = [
     schema.column("fp32_channels_last_ms", "fp32 channels-last ms", "{fp32_channels_last_ms:.0f}"),
 ]
 UNET = "[64,128,256]"
+DENSE_POINTS = 2048
+"""Points per cloud of the dense-cloud dataset."""
+DP3_EXPERT = {"name": "pointcloud", "modality": "pointcloud", "point_channels": "xyz",
+              "workspace_box": MAIN_JOB.workspace_box or [list(c) for c in WORKSPACE_BOX], "num_points": 512}
+"""The DP3-style point-cloud expert: the demos' own crop box (so every point is kept; the cost does not depend on
+it), 512 points by farthest-point sampling, xyz only."""
 DATASETS = {
     "tactile": ["--modalities", "tactile", "--num-points", "128"],
     "camera+cloud+tactile": ["--modalities", "rgb", "pointcloud", "tactile", "--cameras", "top", "--image-size",
                              "96", "128", "--num-points", "128"],
+    "dense cloud": ["--modalities", "pointcloud", "--num-points", str(DENSE_POINTS)],
 }
 HEMIDIFF = ["--policy.type=hemidiff", f"--policy.down_dims={UNET}"]
 DIFFUSION = [
@@ -83,6 +94,10 @@ RUNS = {
     "hemidiff 3 experts, fast loader, main process, bf16": (
         "camera+cloud+tactile", "fast", 0,
         [*HEMIDIFF, "--policy.modalities=[rgb,pointcloud,tactile]", "--policy.use_amp=true"]),
+    f"hemidiff 1 point-cloud expert, all {DENSE_POINTS} points, fast loader, main process": (
+        "dense cloud", "fast", 0, [*HEMIDIFF, "--policy.modalities=[pointcloud]"]),
+    f"hemidiff 1 DP3 point-cloud expert, {DENSE_POINTS} -> 512 points, fast loader, main process": (
+        "dense cloud", "fast", 0, [*HEMIDIFF, f"--policy.experts={json.dumps([DP3_EXPERT])}"]),
 }
 LOG_LINE = re.compile(r"step:(\S+) .*?loss:([\d.]+) .*?updt_s:([\d.]+) data_s:([\d.]+)")
 
@@ -132,13 +147,13 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
     from lerobot.utils.feature_utils import dataset_to_policy_features
     from torch.utils.flop_counter import FlopCounterMode
 
-    from lerobot_hemidiff import HemiDiffConfig
+    from lerobot_hemidiff import ExpertSpec, HemiDiffConfig
     from lerobot_hemidiff.encoders.rgb import RgbEncoder
 
-    def policy_and_batch(root: Path, modalities: list[str]):
+    def policy_and_batch(root: Path, experts: dict):
         meta = LeRobotDataset("local/x", root=root).meta
         features = dataset_to_policy_features(meta.features)
-        config = HemiDiffConfig(device="cpu", modalities=modalities, down_dims=(64, 128, 256), push_to_hub=False)
+        config = HemiDiffConfig(device="cpu", down_dims=(64, 128, 256), push_to_hub=False, **experts)
         config.input_features = {k: f for k, f in features.items() if f.type is not FeatureType.ACTION}
         config.output_features = {k: f for k, f in features.items() if f.type is FeatureType.ACTION}
         delta = {k: [i / meta.fps for i in config.observation_delta_indices] for k in config.input_features}
@@ -183,9 +198,14 @@ def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[
 
     torch.manual_seed(0)
     rows = []
-    for label, root, modalities in (("1 tactile expert", roots["tactile"], ["tactile"]),
-                                    ("3 experts", roots["camera+cloud+tactile"], ["rgb", "pointcloud", "tactile"])):
-        policy, batch = policy_and_batch(root, modalities)
+    for label, root, experts in (
+        ("1 tactile expert", roots["tactile"], {"modalities": ["tactile"]}),
+        ("3 experts", roots["camera+cloud+tactile"], {"modalities": ["rgb", "pointcloud", "tactile"]}),
+        (f"1 point-cloud expert, all {DENSE_POINTS} points", roots["dense cloud"], {"modalities": ["pointcloud"]}),
+        (f"1 DP3 point-cloud expert, {DENSE_POINTS} -> 512 points", roots["dense cloud"],
+         {"experts": [ExpertSpec(**DP3_EXPERT)]}),
+    ):
+        policy, batch = policy_and_batch(root, experts)
         optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=1e-4)
         with FlopCounterMode(display=False) as counter:
             loss, _ = policy.forward(batch)
@@ -229,8 +249,9 @@ def sections(runs: list[dict], updates: list[dict], prov: dict, settings: dict) 
         "runs", "lerobot-train, side by side", RUN_COLUMNS, runs, provenance=prov, settings=settings,
         description=f"Batch {settings['batch_size']}, U-Net {UNET}, {settings['steps']} steps per run (first "
         f"{settings['log_freq']} skipped), LiftTray demos (tactile: the main job's dataset; camera+cloud+tactile: one "
-        "96x128 camera, 128 points, tactile). `data` and `update` are lerobot-train's own `data_s` / `updt_s`; "
-        "`ms/step` is the wall time per step between its log lines.")
+        f"96x128 camera, 128 points, tactile; dense cloud: {DENSE_POINTS} points, which the DP3 expert crops to the "
+        "demos' box and farthest-point samples to 512, xyz only, inside the policy). `data` and `update` are "
+        "lerobot-train's own `data_s` / `updt_s`; `ms/step` is the wall time per step between its log lines.")
     updates_section = schema.section(
         "updates", "Update step alone, in process", UPDATE_COLUMNS, updates, provenance=prov, settings=settings,
         description=f"Forward + backward + AdamW, batch {settings['batch_size']}, real batch, median of "
@@ -242,7 +263,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workdir", type=Path, default=Path("runs/training_speed"))
     parser.add_argument("--tactile-episodes", type=int, default=100, help="demos in the tactile dataset")
-    parser.add_argument("--camera-episodes", type=int, default=50, help="demos in the 3-modality dataset")
+    parser.add_argument("--camera-episodes", type=int, default=50,
+                        help="demos in the 3-modality and the dense-cloud datasets")
     parser.add_argument("--steps", type=int, default=60, help="training steps per lerobot-train run")
     parser.add_argument("--log-freq", type=int, default=15, help="lerobot-train logging window (steps)")
     parser.add_argument("--batch-size", type=int, default=64)

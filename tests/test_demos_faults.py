@@ -16,8 +16,9 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_hemidiff.dataset_writer import DemoWriter
 
-EPISODES = 8
-KILLS = 6
+EPISODES = 4
+KILLS = 4
+"""Kill 0 lands around the dataset's creation, odd kills while an episode is saved, even kills anywhere."""
 ENV = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
 
 

@@ -173,32 +173,28 @@ def test_report_pairs_hemidiff_with_the_best_single_expert_and_feature_concat_on
     assert {r["other"] for r in paired(results)} == {"expert_tactile"}
 
 
-def _run(work: Path, results: Path, *extra: str) -> str:
-    cmd = [
-        sys.executable,
-        "-m",
-        "benchmarks.reproduce",
-        "--micro",
-        "--workdir",
-        str(work),
-        "--results",
-        str(results),
-        *extra,
-    ]
-    done = subprocess.run(cmd, cwd=ROOT, check=False, capture_output=True, text=True, timeout=900)
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    return done.stdout
+def _run(work: Path, results: Path, capsys, *extra: str) -> str:
+    """The runner in this process on the micro protocol (what it printed); `--jobs 1`, so no threads."""
+    from benchmarks.reproduce.__main__ import main
+
+    capsys.readouterr()
+    main(["--micro", "--workdir", str(work), "--results", str(results), *extra])
+    return capsys.readouterr().out
+
+
+MAIN_STAGES = ("--stages", "main", "robustness", "diagnostics")
+"""Everything but the heterogeneous stage, which `test_micro_heterogeneous_stage` runs beside it."""
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(1860)  # above its two CLI runs' own limits
-def test_micro_end_to_end_and_resume(tmp_path):
+@pytest.mark.timeout(1860)  # above its CLI run's own limit
+def test_micro_end_to_end_calibration_and_resume(tmp_path, capsys):
     work, out = tmp_path / "work", tmp_path / "results"
     # the first run goes through the GPU protocol's script, two trainings / evaluations at a time
     env = {**os.environ, "PROTOCOL": "micro", "JOBS": "2", "WORKDIR": str(work), "OUT": str(tmp_path),
            "TIMEOUT": "860"}  # run.sh's default (570 s, a device command's limit) is tight beside other tests
-    done = subprocess.run(["bash", str(ROOT / "benchmarks" / "gpu" / "run.sh")], cwd=ROOT, env=env, check=False,
-                          capture_output=True, text=True, timeout=900)
+    done = subprocess.run(["bash", str(ROOT / "benchmarks" / "gpu" / "run.sh"), *MAIN_STAGES], cwd=ROOT, env=env,
+                          check=False, capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert (tmp_path / "gpu_card.txt").exists() and (tmp_path / "run.log").exists()
     (tmp_path / "reproduce_micro").rename(out)
@@ -234,6 +230,67 @@ def test_micro_end_to_end_and_resume(tmp_path):
     assert dropped["perturbation"] == "modality_dropped" and len(dropped["chunks"]) == len(diag["chunks"]) == 3
     # the dropped point cloud is masked: no router weight on it in any chunk
     assert all(c[arm][1] == 0 for c in dropped["chunks"] for arm in ("left", "right"))
+    assert "heterogeneous" not in results  # a stage not asked for
+    report = (out / "claims.md").read_text()
+    dp = {0: "0% [0, 79]", 1: "100% [21, 100]"}[results["cells"]["diffusion"][task]["successes"]]  # Wilson, n=1
+    assert f"| DP (LeRobot diffusion, RGB) | {dp} (n=1) |" in report
+    # rows of the success table, the robustness table and its change from nominal
+    assert sum(line.startswith("| HemiDiff (full) |") for line in report.splitlines()) == 3
+    assert "## Targets" in report
+    shared = schema.load(out)  # the shared-schema summary beside the ledger
+    assert shared["suite"] == "reproduce/micro" and [s["name"] for s in shared["sections"]] == ["success"]
+    assert shared["sections"][0]["provenance"]["git_commit"] and (out / "report.md").exists()
+    for png in ("success.png", "robustness.png", "router_weights.png"):
+        assert (out / png).stat().st_size > 1000
+
+    # Calibration reuses the blind and RGB diffusion checkpoints of the same setting (two evaluations).
+    trained = sorted((work / "train").rglob("model.safetensors"))
+    stamps = [p.stat().st_mtime for p in trained]
+    _run(work, out, capsys, "--calibrate")
+    cal = json.loads((out / "calibration.json").read_text())
+    run = cal["runs"][task]["easy_2demos_2steps"]
+    assert run["setting"] == {"difficulty": "easy", "demos": 2, "steps": 2}
+    assert run["diffusion"]["n"] == run["diffusion_blind"]["n"] == 1
+    assert run["diffusion"]["train_seconds"] is None and run["diffusion_blind"]["train_seconds"] is None
+    assert cal["chosen"][task]["key"] == "easy_2demos_2steps"
+    blind_ok = run["diffusion_blind"]["success_rate"] <= 0.3
+    assert cal["chosen"][task]["in_target"] is (blind_ok and 0.2 <= run["diffusion"]["success_rate"] <= 0.7)
+    micro_batch = json.loads((ROOT / "configs" / "reproduce" / "micro" / "diffusion.json").read_text())["batch_size"]
+    assert f"| LiftTray-v0 | easy | 2 | 2 x {micro_batch} |" in (out / "calibration.md").read_text()
+    assert [p.stat().st_mtime for p in trained] == stamps
+    assert {s["name"] for s in schema.load(out)["sections"]} == {"success", "calibration"}
+
+    # The chosen setting feeds the main run, whose cells (same setting) stay done: dropping one robustness cell
+    # reruns only that evaluation, not the training, and nothing else.
+    del results["robustness"]["hemidiff"][task]["modality_dropped"]
+    (out / "ledger.json").write_text(json.dumps(results))
+    log = _run(work, out, capsys, *MAIN_STAGES)
+    assert (
+        "hemidiff / LiftTray-v0 done, skipped" in log and "reproduce: hemidiff / LiftTray-v0 / modality_dropped" in log
+    )
+    assert log.count("done, skipped") == 9  # 6 nominal cells, the other robustness cell, 2 diagnostics
+    assert [p.stat().st_mtime for p in trained] == stamps
+    rerun = json.loads((out / "ledger.json").read_text())
+    assert rerun["cells"] == results["cells"] and rerun["settings"][task]["source"] == "calibration"
+    assert rerun["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
+    claims = (out / "claims.md").read_text()
+    (out / "claims.md").unlink()
+    _run(work, out, capsys, "--report-only")  # rebuilt from the files alone
+    assert (out / "claims.md").read_text() == claims
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(960)  # above its CLI run's own limit
+def test_micro_heterogeneous_stage(tmp_path):
+    """The heterogeneous-data rows alone: their datasets, trainings, compositions, evaluations and router traces."""
+    work, out = tmp_path / "work", tmp_path / "results"
+    cmd = [sys.executable, "-m", "benchmarks.reproduce", "--micro", "--stages", "heterogeneous", "--jobs", "2",
+           "--workdir", str(work), "--results", str(out)]
+    done = subprocess.run(cmd, cwd=ROOT, check=False, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    results = json.loads((out / "ledger.json").read_text())
+    task = "LiftTray-v0"
+    assert results["cells"] == {} and not (work / "data" / f"{task}_easy").exists()  # no main-table demos
     hetero = results["heterogeneous"][task]
     assert list(hetero) == ["rgb_expert", "hemidiff_router", "hemidiff_router_heldout", "hemidiff_fixed",
                             "feature_concat_paired"]
@@ -250,52 +307,3 @@ def test_micro_end_to_end_and_resume(tmp_path):
         assert sum(trace["router_weights_mean"]["left"].values()) == pytest.approx(1.0, abs=1e-4)
     report = (out / "claims.md").read_text()
     assert "## Heterogeneous data on LiftTray-v0" in report and "| HemiDiff: the same experts, fixed equal weights |" in report
-    dp = {0: "0% [0, 79]", 1: "100% [21, 100]"}[results["cells"]["diffusion"][task]["successes"]]  # Wilson, n=1
-    assert f"| DP (LeRobot diffusion, RGB) | {dp} (n=1) |" in report
-    # rows of the success table, the robustness table and its change from nominal
-    assert sum(line.startswith("| HemiDiff (full) |") for line in report.splitlines()) == 3
-    assert "## Targets" in report
-    shared = schema.load(out)  # the shared-schema summary beside the ledger
-    assert shared["suite"] == "reproduce/micro" and [s["name"] for s in shared["sections"]] == ["success"]
-    assert shared["sections"][0]["provenance"]["git_commit"] and (out / "report.md").exists()
-    for png in ("success.png", "robustness.png", "router_weights.png"):
-        assert (out / png).stat().st_size > 1000
-
-    # A rerun redoes nothing; dropping one robustness cell reruns only that evaluation, not the training.
-    trained = sorted((work / "train").rglob("model.safetensors"))
-    stamps = [p.stat().st_mtime for p in trained]
-    rerun = _run(work, out)
-    # 6 nominal + 2 robustness evaluations, 5 heterogeneous rows and 2 of their router traces, 2 diagnostics
-    assert rerun.count("done, skipped") == 17 and "reproduce: report regenerated" in rerun
-    assert json.loads((out / "ledger.json").read_text())["cells"] == results["cells"]
-    del results["robustness"]["hemidiff"][task]["modality_dropped"]
-    (out / "ledger.json").write_text(json.dumps(results))
-    log = _run(work, out)
-    assert (
-        "hemidiff / LiftTray-v0 done, skipped" in log and "reproduce: hemidiff / LiftTray-v0 / modality_dropped" in log
-    )
-    assert log.count("done, skipped") == 16  # the other cells
-    assert [p.stat().st_mtime for p in trained] == stamps
-    assert json.loads((out / "ledger.json").read_text())["robustness"]["hemidiff"][task]["modality_dropped"]["n"] == 1
-
-    # Calibration reuses the blind and RGB diffusion checkpoints of the same setting (two evaluations); the chosen
-    # setting then feeds the main run, whose cells (same setting) stay done.
-    _run(work, out, "--calibrate")
-    cal = json.loads((out / "calibration.json").read_text())
-    run = cal["runs"][task]["easy_2demos_2steps"]
-    assert run["setting"] == {"difficulty": "easy", "demos": 2, "steps": 2}
-    assert run["diffusion"]["n"] == run["diffusion_blind"]["n"] == 1
-    assert run["diffusion"]["train_seconds"] is None and run["diffusion_blind"]["train_seconds"] is None
-    assert cal["chosen"][task]["key"] == "easy_2demos_2steps"
-    blind_ok = run["diffusion_blind"]["success_rate"] <= 0.3
-    assert cal["chosen"][task]["in_target"] is (blind_ok and 0.2 <= run["diffusion"]["success_rate"] <= 0.7)
-    micro_batch = json.loads((ROOT / "configs" / "reproduce" / "micro" / "diffusion.json").read_text())["batch_size"]
-    assert f"| LiftTray-v0 | easy | 2 | 2 x {micro_batch} |" in (out / "calibration.md").read_text()
-    assert [p.stat().st_mtime for p in trained] == stamps
-    assert {s["name"] for s in schema.load(out)["sections"]} == {"success", "calibration"}
-    assert _run(work, out).count("done, skipped") == 17
-    claims = (out / "claims.md").read_text()
-    (out / "claims.md").unlink()
-    _run(work, out, "--report-only")  # rebuilt from the files alone
-    assert (out / "claims.md").read_text() == claims
-    assert json.loads((out / "ledger.json").read_text())["settings"][task]["source"] == "calibration"

@@ -5,6 +5,7 @@
 #     bash benchmarks/gpu/run.sh                   # carry [".whl/N"] (the last part): install it, run protocol gpu
 #     bash benchmarks/gpu/run.sh                   # again if it stopped at $TIMEOUT (exit 124): it resumes
 #     PROTOCOL=micro JOBS=2 bash benchmarks/gpu/run.sh   # the same path at test size (also on a CPU machine)
+# Arguments are passed on to `python -m benchmarks.reproduce` (e.g. `--stages main robustness`).
 # Where the Python in use lacks the project (the GPU image), installs it and the carried wheels
 # (benchmarks/gpu/fetch_wheels.sh) into /tmp/site; then runs `python -m benchmarks.reproduce` in $WORKDIR (default
 # /tmp/reproduce_<protocol>) for at most $TIMEOUT seconds (default 570: a device command is limited to 10 minutes)
@@ -33,7 +34,7 @@ mkdir -p "$results"
 (nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader 2>/dev/null || echo "no GPU") > "$results/gpu_card.txt"
 set +e
 timeout "${TIMEOUT:-570}" "$PYTHON" -m benchmarks.reproduce --protocol "$PROTOCOL" --jobs "$JOBS" --workdir "${WORKDIR:-/tmp/reproduce_$PROTOCOL}" \
-  --results "$results/reproduce_$PROTOCOL" 2>&1 | tee "$results/run.log"
+  --results "$results/reproduce_$PROTOCOL" "$@" 2>&1 | tee "$results/run.log"
 status=${PIPESTATUS[0]}
 set -e
 cat "$results/gpu_card.txt"

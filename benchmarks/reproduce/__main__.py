@@ -289,18 +289,19 @@ class CellRun:
                 table[k] = table.pop(k)
         self.save(" / ".join(keys))
 
-    def run_pending(self, jobs: int, tasks: list[str]) -> None:
-        """Every pending cell, one after another, or with `jobs` workers: trainings first, `jobs` at a time (each
-        task's demos once, before its trainings), then every cell, those whose checkpoints exist already first; a
-        cell whose training is still running waits for it."""
+    def run_pending(self, jobs: int) -> None:
+        """Every pending cell, one after another, or with `jobs` workers: trainings first, `jobs` at a time (the
+        demos of each task with a pending training once, before its trainings), then every cell, those whose
+        checkpoints exist already first; a cell whose training is still running waits for it."""
         if jobs <= 1 or not self.pending:
             for c in self.pending:
                 self.complete(*c)
             return
         needed = list(dict.fromkeys(c[4] for c in self.pending))
+        training_tasks = list(dict.fromkeys(n[2] for n in needed if n[0] == "train"))
         with ThreadPoolExecutor(jobs) as pool:
             list(pool.map(lambda t: cells.demos(self.work, self.protocol, t, self.settings[t]["difficulty"],
-                                                self.settings[t]["demos"]), tasks))
+                                                self.settings[t]["demos"]), training_tasks))
             trained = {n: n[0] == "train" and cells.trained(self.work, n[1], n[2], self.setting_of(n[2]))
                        for n in needed}
             ready = {
@@ -385,7 +386,7 @@ def main(argv: list[str] | None = None) -> None:
         queue_heterogeneous(r, hetero["task"])
     if "hemidiff" in methods and "diagnostics" in args.stages:
         queue_diagnostics(r, tasks)
-    r.run_pending(args.jobs, tasks)
+    r.run_pending(args.jobs)
     r.save("report regenerated")
     if r.failed:
         sys.exit("reproduce: these cells failed (rerun the same command to retry them):\n  " + "\n  ".join(r.failed))

@@ -1,14 +1,15 @@
-"""The runner's resumable steps, each a real CLI run: hemidiff-demos, lerobot-train, lerobot-eval."""
+"""The runner's resumable steps, each a real CLI run: hemidiff-demos, lerobot-train, lerobot-eval (in a process of
+its own, forked with its imports done: `launch`)."""
 
 from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 
+from . import launch
 from .methods import METHODS, eval_flags, modalities_of, trained_by
 from .stats import summarize
 
@@ -21,13 +22,14 @@ HEMIDIFF_DEMOS = (sys.executable, "-m", "lerobot_hemidiff.cli.demos")
 
 
 def run(cmd: list, log: Path) -> float:
-    """Run a CLI with its output in `log`; seconds taken. Raises with the log's tail on failure."""
+    """Run a CLI, `python -m <module> ...` of this interpreter, with its output in `log`; seconds taken. Raises with
+    the log's tail on failure."""
+    if tuple(cmd[:2]) != (sys.executable, "-m"):
+        raise ValueError(f"the runner's CLIs run as `{sys.executable} -m <module> ...`, got {cmd[:3]}")
     log.parent.mkdir(parents=True, exist_ok=True)
+    log.write_text("$ " + " ".join(map(str, cmd)) + "\n")
     start = time.monotonic()
-    with open(log, "w") as f:
-        f.write("$ " + " ".join(map(str, cmd)) + "\n")
-        f.flush()
-        code = subprocess.run([str(c) for c in cmd], check=False, stdout=f, stderr=subprocess.STDOUT).returncode
+    code = launch.run_module(str(cmd[2]), cmd[3:], log)
     if code:
         raise RuntimeError(f"{' '.join(map(str, cmd[:3]))} failed ({code}); see {log}:\n" + log.read_text()[-3000:])
     return time.monotonic() - start

@@ -16,6 +16,7 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
+from .corruptions import CORRUPTIONS, check_corruptions, keys_by_modality
 from .modalities import MODALITIES, check_feature_shape, expected_key, modality_keys, modality_of_key, sensor_modalities
 
 logger = logging.getLogger(__name__)
@@ -29,6 +30,8 @@ NOISE_SCHEDULERS = ("DDPM", "DDIM", "DPMSolver")
 """`noise_scheduler_type` values: diffusers' DDPM, DDIM and DPM-Solver++ (2nd-order multistep)."""
 PREDICTION_TYPES = ("epsilon", "sample")
 """`prediction_type` values: what every expert's U-Net predicts (the noise, or the clean action chunk)."""
+POINT_CHANNELS = ("all", "xyz")
+"""`point_channels` values: every channel of a point cloud (xyz + colour), or xyz only (DP3's choice)."""
 
 
 @dataclass
@@ -60,11 +63,29 @@ class ExpertSpec:
     share_camera_encoder: bool = False
     # (pointcloud, semantic) Hidden sizes of the per-point PointNet MLP (DP3 style).
     point_hidden_dims: tuple[int, ...] = (64, 128, 256)
+    # (pointcloud) Channels the encoder reads: "all" (xyz + colour) or "xyz" (DP3's default: appearance and
+    # lighting cannot reach the expert). A semantic key always keeps its feature channels.
+    point_channels: str = "all"
+    # (pointcloud, semantic) Crop box [[x_min, y_min, z_min], [x_max, y_max, z_max]] in the dataset's units
+    # (metres), applied by the policy in training and evaluation; inside it xyz is mapped from the box to [-1, 1].
+    # A sample without a point in the box masks the expert. None = no crop.
+    workspace_box: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
+    # (pointcloud, semantic) Points kept per cloud by farthest-point sampling in metres (deterministic, the same in
+    # training and evaluation; fewer points in the box are repeated). None = every point of the input (or the box).
+    num_points: int | None = None
+    # (pointcloud, semantic) Training only: std of the Gaussian noise added to every point's xyz, metres; 0 = off.
+    point_jitter_std: float = 0.0
+    # (pointcloud, semantic) Training only: bound per axis of one uniform random translation of all the points of a
+    # sample (every observation step), metres; 0 = off.
+    point_translation: float = 0.0
+    # (pointcloud, semantic) Training only: fraction of the points dropped at random before sampling; 0 = off.
+    point_dropout: float = 0.0
     # (tactile) Channels of the small CNN over the finger pads.
     tactile_channels: tuple[int, ...] = (16, 32)
 
     def value_rules(self) -> list[tuple[str, bool, str]]:
         """(field, value is allowed, the allowed values in words), as `HemiDiffConfig._value_rules`."""
+        box = self.workspace_box
         return [
             ("feature_dim", self.feature_dim >= 1, "an integer >= 1"),
             ("vision_backbone", self.vision_backbone in RGB_BACKBONES, f"one of {RGB_BACKBONES}"),
@@ -73,6 +94,16 @@ class ExpertSpec:
              "null or [H, W] with H, W >= 1"),
             ("point_hidden_dims", len(self.point_hidden_dims) >= 1 and min(self.point_hidden_dims) >= 1,
              "a non-empty list of widths >= 1"),
+            ("point_channels", self.point_channels in POINT_CHANNELS
+             and (self.modality != "semantic" or self.point_channels == "all"),
+             f"one of {POINT_CHANNELS} ('all' for a semantic expert: its feature channels are the modality)"),
+            ("workspace_box", box is None or (len(box) == 2 and all(len(corner) == 3 for corner in box)
+                                              and all(low < high for low, high in zip(*box, strict=True))),
+             "null or [[x_min, y_min, z_min], [x_max, y_max, z_max]] in metres with every min < max"),
+            ("num_points", self.num_points is None or self.num_points >= 1, "null or an integer >= 1"),
+            ("point_jitter_std", self.point_jitter_std >= 0.0, ">= 0 (metres; 0 = off)"),
+            ("point_translation", self.point_translation >= 0.0, ">= 0 (metres; 0 = off)"),
+            ("point_dropout", 0.0 <= self.point_dropout < 1.0, "in [0, 1)"),
             ("tactile_channels", len(self.tactile_channels) >= 1 and min(self.tactile_channels) >= 1,
              "a non-empty list of channels >= 1"),
         ]
@@ -148,6 +179,13 @@ class HemiDiffConfig(PreTrainedConfig):
     # Probability of masking each expert per sample while training the router (never all of them), so that
     # inference-time masking stays in distribution.
     router_modality_dropout: float = 0.1
+    # Synthetic corruptions of the router's training observations, by name (`corruptions.CORRUPTIONS`, e.g.
+    # [rgb_gamma,tactile_dead_pad]; docs/robustness.md), so that the router learns to give less weight to an expert
+    # whose modality is corrupted: each training sample gets one of them with probability `router_corruption_prob`.
+    # Needs `train_router_only=true`; never applied at evaluation; empty = off.
+    router_corruptions: list[str] = field(default_factory=list)
+    # Probability that a router training sample is corrupted by one of `router_corruptions`, drawn uniformly.
+    router_corruption_prob: float = 0.5
 
     # --- Coordination energy expert (Eq. 8-9) ---
     # Guidance strength lambda (the paper's 1.0); 0 = unguided sampling, exactly.
@@ -308,6 +346,9 @@ class HemiDiffConfig(PreTrainedConfig):
             ("num_inference_steps", steps is None or 1 <= steps <= self.num_train_timesteps,
              f"null or an integer in [1, num_train_timesteps={self.num_train_timesteps}]"),
             ("router_modality_dropout", 0.0 <= self.router_modality_dropout < 1.0, "in [0, 1)"),
+            ("router_corruptions", set(self.router_corruptions) <= set(CORRUPTIONS),
+             f"a list of names from {tuple(CORRUPTIONS)}"),
+            ("router_corruption_prob", 0.0 < self.router_corruption_prob <= 1.0, "in (0, 1]"),
             ("coordination_lambda", self.coordination_lambda >= 0.0, ">= 0 (0 = unguided)"),
             ("coordination_window", self.coordination_window >= 1 and self.coordination_window % 2 == 1,
              "a positive odd integer"),
@@ -405,6 +446,8 @@ class HemiDiffConfig(PreTrainedConfig):
                 f"`disabled_modalities` names unknown experts {unknown}; experts are {names}; "
                 f"{self._describe_inputs()}."
             )
+        check_corruptions(self.router_corruptions, list(keys_by_modality(self.experts, self.input_features)),
+                          self.train_router_only)
         if self.router_mode == "fixed" and len(self.router_fixed_weights) not in (len(names), 2 * len(names)):
             raise ValueError(
                 f"router_mode=fixed needs {len(names)} or {2 * len(names)} `router_fixed_weights` "

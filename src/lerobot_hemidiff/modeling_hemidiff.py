@@ -28,8 +28,10 @@ from torch import Tensor, nn
 from .composition import arm_masks, check_some_expert, compose_noise
 from .configuration_hemidiff import HemiDiffConfig
 from .coordination import ArmChain, ChunkGuide, CoordinationGuidance
+from .corruptions import BatchCorruptions, keys_by_modality
 from .ema import ema_decay, ema_update
 from .experts import ModalityExpert
+from .experts.conditioning import use_dataset_stats
 from .experts.ensemble import ExpertEnsemble
 from .processor_hemidiff import guard_stats
 from .router import Router
@@ -96,12 +98,14 @@ class HemiDiffPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         self.model = HemiDiffModel(config)
+        use_dataset_stats(self.model, dataset_stats, config)
         if config.train_router_only:
             self.model.experts.requires_grad_(False)
         self.ema_model = copy.deepcopy(self.model).requires_grad_(False) if config.use_ema else None
         self.register_buffer("ema_updates", torch.zeros((), dtype=torch.long))
         self.noise_scheduler = make_noise_scheduler(config)
         self.coordination = build_coordination(config, dataset_stats, dataset_meta)
+        self.corruptions = build_corruptions(config, dataset_stats)
         self.expert_names = [spec.name for spec in config.experts]
         self._warned_masked: set[str] = set()  # experts (and 'coordination') already warned about
         self.guide_factory = coordination_guide
@@ -148,8 +152,11 @@ class HemiDiffPolicy(PreTrainedPolicy):
     def compute_losses(self, batch: dict[str, Tensor]) -> tuple[dict[str, Tensor], tuple[Tensor, Tensor]]:
         """Each expert's denoising loss (keyed by expert name) and the router's loss (key `router`) on one shared
         noisy sample, plus the router weights. An expert's loss only counts samples that carry its modality; the
-        router sees the experts' features and predictions detached."""
+        router sees the experts' features and predictions detached. In training mode, `router_corruptions` (router-only
+        training) corrupt the observations first."""
         self._check_state(batch)
+        if self.training and self.corruptions is not None:
+            batch, _ = self.corruptions(batch)
         actions = batch[ACTION]
         batch_size = actions.shape[0]
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.config.train_router_only):
@@ -359,6 +366,21 @@ def build_coordination(config: HemiDiffConfig, dataset_stats: dict | None, datas
         dataset=dataset_meta,
         action_stats=stats.get(ACTION),
         state_stats=stats.get(OBS_STATE),
+    )
+
+
+def build_corruptions(config: HemiDiffConfig, dataset_stats: dict | None) -> BatchCorruptions | None:
+    """The router's training corruptions (None when `router_corruptions` is empty), mapped to the sensors' units
+    with the statistics the processor normalises with."""
+    if not config.router_corruptions:
+        return None
+    return BatchCorruptions(
+        config.router_corruptions,
+        config.router_corruption_prob,
+        keys_by_modality(config.experts, config.input_features),
+        config.input_features,
+        config.normalization_mapping,
+        guard_stats(dataset_stats, config.normalization_min_range, config.normalization_min_std),
     )
 
 

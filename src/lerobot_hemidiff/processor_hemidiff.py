@@ -7,21 +7,29 @@ tactile per pad (stored channels last). The statistics are guarded before use: a
 `config.normalization_min_range` is widened symmetrically around its centre and a standard deviation below
 `config.normalization_min_std` is raised to it, so a dimension that is nearly constant in the demonstrations (an object
 quaternion in scripted demos, a joint that never moves) cannot map a small deviation at run time to a huge input.
+`RawUnits` maps a normalised observation back to the sensor's units and forth, with the same steps.
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
+from lerobot.configs.types import PolicyFeature
 from lerobot.processor import (
+    NormalizerProcessorStep,
     PolicyAction,
     PolicyProcessorPipeline,
+    TransitionKey,
+    UnnormalizerProcessorStep,
+    create_transition,
     make_default_pre_post_processors,
 )
+from torch import Tensor
 
-from .configuration_hemidiff import HemiDiffConfig
+if TYPE_CHECKING:  # the config imports the corruptions, which map units here
+    from .configuration_hemidiff import HemiDiffConfig
 
 
 def guard_stats(
@@ -54,3 +62,18 @@ def make_hemidiff_pre_post_processors(
     """rename -> batch -> device -> normalize; post: unnormalize -> cpu, with guarded statistics."""
     stats = guard_stats(dataset_stats, config.normalization_min_range, config.normalization_min_std)
     return make_default_pre_post_processors(config, stats)
+
+
+class RawUnits:
+    """Maps observation keys between the policy's normalised units and the sensor's, with LeRobot's normaliser and
+    unnormaliser steps over the given statistics (those the preprocessor normalised the batch with)."""
+
+    def __init__(self, features: dict[str, PolicyFeature], norm_map: dict, stats: dict[str, dict]):
+        self._normalise = NormalizerProcessorStep(features=features, norm_map=norm_map, stats=stats)
+        self._unnormalise = UnnormalizerProcessorStep(features=features, norm_map=norm_map, stats=stats)
+
+    def raw(self, key: str, value: Tensor) -> Tensor:
+        return self._unnormalise(create_transition(observation={key: value}))[TransitionKey.OBSERVATION][key]
+
+    def normalised(self, key: str, value: Tensor) -> Tensor:
+        return self._normalise(create_transition(observation={key: value}))[TransitionKey.OBSERVATION][key]

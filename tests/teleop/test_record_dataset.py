@@ -78,9 +78,9 @@ RECORDER_STEPS = 60
 test reads the recorder's output seconds late on a loaded machine."""
 
 
-def _start_recorder(root: Path, trajectory: Path) -> subprocess.Popen:
+def _start_recorder(root: Path, trajectory: Path, episodes: int = 3) -> subprocess.Popen:
     cmd = [
-        sys.executable, "-m", "lerobot_hemidiff.cli.record", f"--root={root}", "--num_episodes=3",
+        sys.executable, "-m", "lerobot_hemidiff.cli.record", f"--root={root}", f"--num_episodes={episodes}",
         "--controls=auto", "--save_failed=true", f"--source={trajectory}", f"--max_steps={RECORDER_STEPS}",
         "--modalities=[rgb,tactile]", "--cameras=[top]", "--image_size=[48,64]",
     ]  # fmt: skip
@@ -118,10 +118,10 @@ def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path,
     if sig == signal.SIGINT:
         return
     # the next run appends to the two intact episodes
-    proc = _start_recorder(root, trajectory)
+    proc = _start_recorder(root, trajectory, episodes=1)
     out, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, out[-3000:]
-    assert load(root).num_episodes == 5
+    assert load(root).num_episodes == 3
 
 
 @pytest.mark.slow

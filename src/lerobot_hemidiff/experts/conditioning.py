@@ -4,7 +4,8 @@ An expert reads its observation keys and `observation.state` for `n_obs_steps` s
 conditioning vector (B, output_dim) for its U-Net (FiLM), as in Diffusion Policy. It also says, per sample, whether its
 modality is available: a key missing from the batch or holding non-finite values makes the expert unavailable (the
 router then gives it weight 0). A Feature Concat expert (modality `concat`) instead zero-fills a missing or non-finite
-sub-modality, since it has no other expert to fall back on.
+sub-modality, since it has no other expert to fall back on. A point-cloud expert with a workspace crop is also
+unavailable for a sample whose cloud has no point in the box (at any observation step).
 """
 
 from __future__ import annotations
@@ -17,23 +18,28 @@ from lerobot.utils.constants import OBS_STATE
 from torch import Tensor, nn
 
 from ..configuration_hemidiff import ExpertSpec, HemiDiffConfig
-from ..encoders import PointCloudEncoder, RgbEncoder, TactileEncoder
+from ..encoders import PointCloudEncoder, PointSampler, RgbEncoder, TactileEncoder
 from ..modalities import SENSOR_MODALITIES, modality_of_key
+from ..processor_hemidiff import RawUnits, guard_stats
+
+
+Builder = Callable[[list[str], tuple[int, ...], ExpertSpec, HemiDiffConfig], nn.Module]
+"""Makes an encoder from the keys it reads, the shape of one key, the expert's spec and the policy's config."""
 
 
 @dataclass(frozen=True)
 class EncoderKind:
-    """How a sensor modality is encoded: `build(shape of one key, number of keys, spec)` makes the encoder."""
+    """How a sensor modality is encoded: `build` makes the encoder."""
 
-    build: Callable[[tuple[int, ...], int, ExpertSpec], nn.Module]
+    build: Builder
     stacks_keys: bool = False
     """One encoder reads all the expert's keys of the modality, stacked in dim 1 (cameras); else one per key."""
 
 
-def _rgb_encoder(shape: tuple[int, ...], num_keys: int, spec: ExpertSpec) -> nn.Module:
+def _rgb_encoder(keys: list[str], shape: tuple[int, ...], spec: ExpertSpec, config: HemiDiffConfig) -> nn.Module:
     return RgbEncoder(
         image_shape=shape,
-        num_cameras=num_keys,
+        num_cameras=len(keys),
         feature_dim=spec.feature_dim,
         crop_shape=tuple(spec.crop_shape) if spec.crop_shape else None,
         crop_is_random=spec.crop_is_random,
@@ -45,19 +51,36 @@ def _rgb_encoder(shape: tuple[int, ...], num_keys: int, spec: ExpertSpec) -> nn.
     )
 
 
-def _point_encoder(shape: tuple[int, ...], num_keys: int, spec: ExpertSpec) -> nn.Module:
-    hidden_dims = tuple(spec.point_hidden_dims)
-    return PointCloudEncoder(in_channels=shape[1], feature_dim=spec.feature_dim, hidden_dims=hidden_dims)
+def _point_encoder(chooses_channels: bool) -> Builder:
+    """The builder of the DP3 encoder of a point-cloud key, its sampler set from the spec; `chooses_channels`: the
+    spec's `point_channels` applies (a point cloud), else every channel is kept (semantic features)."""
+
+    def build(keys: list[str], shape: tuple[int, ...], spec: ExpertSpec, config: HemiDiffConfig) -> nn.Module:
+        sampler = PointSampler(
+            in_channels=shape[1],
+            xyz_only=chooses_channels and spec.point_channels == "xyz",
+            num_points=spec.num_points,
+            workspace_box=spec.workspace_box,
+            jitter_std=spec.point_jitter_std,
+            translation=spec.point_translation,
+            dropout=spec.point_dropout,
+            window=config.n_obs_steps,
+            name=keys[0],
+            points=shape[0],
+        )
+        return PointCloudEncoder(shape[1], spec.feature_dim, tuple(spec.point_hidden_dims), sampler)
+
+    return build
 
 
-def _tactile_encoder(shape: tuple[int, ...], num_keys: int, spec: ExpertSpec) -> nn.Module:
+def _tactile_encoder(keys: list[str], shape: tuple[int, ...], spec: ExpertSpec, config: HemiDiffConfig) -> nn.Module:
     return TactileEncoder(pad_shape=shape, feature_dim=spec.feature_dim, channels=tuple(spec.tactile_channels))
 
 
 ENCODERS = {
     "rgb": EncoderKind(_rgb_encoder, stacks_keys=True),
-    "pointcloud": EncoderKind(_point_encoder),
-    "semantic": EncoderKind(_point_encoder),
+    "pointcloud": EncoderKind(_point_encoder(chooses_channels=True)),
+    "semantic": EncoderKind(_point_encoder(chooses_channels=False)),
     "tactile": EncoderKind(_tactile_encoder),
 }
 """The encoder of each sensor modality (`state` reads no key; `concat` encodes each key by its own modality)."""
@@ -82,8 +105,9 @@ class ConditionEncoder(nn.Module):
             self.group_modality[group] = modality
         self.group_keys = groups
         self.key_shapes = {k: tuple(features[k].shape) for k in spec.input_keys}
+        self.key_features = {k: features[k] for k in spec.input_keys}
         self.encoders = nn.ModuleDict({
-            g.replace(".", "_"): ENCODERS[self.group_modality[g]].build(self.key_shapes[keys[0]], len(keys), spec)
+            g.replace(".", "_"): ENCODERS[self.group_modality[g]].build(keys, self.key_shapes[keys[0]], spec, config)
             for g, keys in groups.items()
         })
         state_dim = config.robot_state_feature.shape[0]
@@ -91,15 +115,37 @@ class ConditionEncoder(nn.Module):
         self.output_dim = step_dim * self.n_obs_steps
         self.input_keys = list(spec.input_keys)
 
+    def point_samplers(self) -> dict[str, PointSampler]:
+        """The point sampler of each point-cloud key."""
+        return {
+            keys[0]: encoder.sampler
+            for keys, encoder in zip(self.group_keys.values(), self.encoders.values(), strict=True)
+            if isinstance(encoder, PointCloudEncoder)
+        }
+
+    def use_dataset_stats(self, stats: dict[str, dict], norm_map: dict) -> None:
+        """Give each point sampler that works in metres the processor's map from normalised xyz back to the
+        dataset's units, read off LeRobot's unnormaliser with `stats` (the processor's statistics, guarded)."""
+        for key, sampler in self.point_samplers().items():
+            if sampler.metric:
+                feature = self.key_features[key]
+                units = RawUnits({key: feature}, norm_map, {key: stats[key]} if key in stats else {})
+                offset = units.raw(key, torch.zeros(feature.shape))[..., :3]
+                sampler.set_xyz_to_metres(units.raw(key, torch.ones(feature.shape))[..., :3] - offset, offset)
+
     def availability(self, batch: dict[str, Tensor], batch_size: int, device: torch.device) -> Tensor:
-        """(B,) bool: the expert's modality is present and finite for that sample (always True for concat)."""
+        """(B,) bool: the expert's modality is present and finite for that sample, and each cropped point cloud keeps
+        a point at every observation step (always True for concat)."""
         available = torch.ones(batch_size, dtype=torch.bool, device=device)
         if self.zero_fill:
             return available
+        samplers = self.point_samplers()
         for key in self.input_keys:
             if key not in batch:
                 return torch.zeros_like(available)
             available &= torch.isfinite(batch[key]).flatten(1).all(dim=1)
+            if key in samplers:
+                available &= samplers[key].has_points(batch[key]).all(dim=1)
         return available
 
     def _input(self, batch: dict[str, Tensor], key: str, batch_size: int, device: torch.device) -> Tensor:
@@ -127,3 +173,16 @@ class ConditionEncoder(nn.Module):
             else:
                 parts.append(encoder(self._input(batch, keys[0], batch_size, device)))
         return torch.cat(parts, dim=-1).view(batch_size, -1)
+
+
+def use_dataset_stats(model: nn.Module, dataset_stats: dict | None, config: HemiDiffConfig) -> None:
+    """Give the point samplers of every expert in `model` the normalisation the processor applies (the dataset's
+    statistics, guarded as `make_hemidiff_pre_post_processors` guards them), so that their crop, sampling and
+    augmentation work in the dataset's units. Without statistics (a policy about to load a checkpoint) the samplers
+    keep their maps, which the checkpoint then fills."""
+    if dataset_stats is None:
+        return
+    stats = guard_stats(dataset_stats, config.normalization_min_range, config.normalization_min_std)
+    for module in model.modules():
+        if isinstance(module, ConditionEncoder):
+            module.use_dataset_stats(stats, config.normalization_mapping)
