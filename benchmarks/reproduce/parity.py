@@ -1,4 +1,4 @@
-"""Expert parity: HemiDiff's single RGB expert against LeRobot `diffusion` with the same camera, over training seeds.
+"""Expert parity: HemiDiff's single experts against LeRobot `diffusion` with the camera, over training seeds.
 
     .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --seeds 0 1 2 --jobs 2
     .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --variants hemidiff_rgb_no_ema --seeds 0
@@ -6,9 +6,10 @@
 
 Every variant trains with `lerobot-train` on the protocol's calibrated setting of its first task (difficulty, demos,
 steps; the same `hemidiff-demos` dataset as the runner's cells) with `--seed=<seed>`, and is evaluated by lerobot-eval
-on the protocol's fixed evaluation seeds. A HemiDiff variant is one RGB expert with LeRobot diffusion's random crop,
-trained alone, evaluated unguided (`coordination_lambda=0`: the DP analog); an ablation variant changes one thing of
-it. The spread between training seeds says how large a gap must be before it means anything; variants are compared
+on the protocol's fixed evaluation seeds. A HemiDiff variant is one expert trained alone and evaluated unguided
+(`coordination_lambda=0`): the RGB expert with LeRobot diffusion's random crop (the DP analog), or the DP3-style
+point-cloud expert (xyz only, the env's workspace-cropped, farthest-point-sampled cloud; the DP3 analog); an ablation
+variant changes one thing of the RGB expert. The spread between training seeds says how large a gap must be before it means anything; variants are compared
 with LeRobot diffusion on the same training seed and evaluation seeds (exact McNemar, per seed and pooled over seeds).
 Resumable: a (variant, seed) cell in parity.json is never redone. Writes parity.json and parity.md under
 benchmarks/results/reproduce/<protocol>/ after every cell.
@@ -65,14 +66,19 @@ LEROBOT_NORMALIZATION = ("--policy.normalization_min_range=0", "--policy.normali
 
 
 def _hemidiff(label: str, *flags: str) -> Variant:
-    return Variant(label, "hemidiff", ("--policy.experts={experts}", *flags),
-                   ("--policy.coordination_lambda=0",))
+    """A single HemiDiff expert evaluated unguided: the RGB expert (`rgb_expert`) unless `flags` give experts."""
+    experts = () if any(f.startswith("--policy.experts=") for f in flags) else ("--policy.experts={experts}",)
+    return Variant(label, "hemidiff", (*experts, *flags), ("--policy.coordination_lambda=0",))
 
 
 VARIANTS: dict[str, Variant] = {
     "diffusion": Variant("LeRobot diffusion, RGB (the reference)", "diffusion"),
     "hemidiff_rgb": _hemidiff("HemiDiff, one RGB expert trained alone"),
     "hemidiff_rgb_no_ema": _hemidiff("HemiDiff RGB expert, no EMA", "--policy.use_ema=false"),
+    "hemidiff_pointcloud_dp3": _hemidiff("HemiDiff, one DP3-style point-cloud expert (xyz only) trained alone",
+                                         "--policy.experts=" + json.dumps([{"name": "pointcloud",
+                                                                            "modality": "pointcloud",
+                                                                            "point_channels": "xyz"}])),
     "hemidiff_rgb_lerobot_optim": _hemidiff("HemiDiff RGB expert, no EMA, LeRobot diffusion's Adam and LR schedule",
                                             "--policy.use_ema=false", *LEROBOT_DIFFUSION_OPTIMIZER,
                                             *LEROBOT_NORMALIZATION),
@@ -109,7 +115,7 @@ def train_flags(protocol: dict, variant: Variant, seed: int, demos: int) -> list
     flags = cells.policy_flags(protocol, base, 0) if base == "diffusion" else [
         f"--config_path={cells.config_path(protocol, 'hemidiff')}"
     ]
-    own = [f.format(experts=rgb_expert(protocol)) for f in variant.flags]
+    own = [f.replace("{experts}", rgb_expert(protocol)) for f in variant.flags]
     return [*flags, *own, f"--seed={seed}", f"--dataset.episodes=[{','.join(map(str, range(demos)))}]"]
 
 
@@ -138,10 +144,10 @@ def markdown(ledger: dict) -> str:
     cells_ = ledger["cells"]
     seeds = sorted({int(k) for v in cells_.values() for k in v})
     lines = [
-        "# Expert parity: HemiDiff's RGB expert against LeRobot diffusion-RGB",
+        "# Expert parity: HemiDiff's single experts against LeRobot diffusion-RGB",
         "",
         f"Protocol `{ledger['protocol']}`, {ledger.get('task')} {ledger.get('setting')}; every variant on the same "
-        f"demos, steps, batch and random crop ({ledger.get('crop_shape', 'that of the protocol LeRobot diffusion config')}); evaluated on the protocol's fixed seeds. Generated from "
+        f"demos, steps and batch, the RGB ones with the same random crop ({ledger.get('crop_shape', 'that of the protocol LeRobot diffusion config')}); evaluated on the protocol's fixed seeds. Generated from "
         "parity.json (`python -m benchmarks.reproduce.parity --report-only`).",
         "",
         "| variant | " + " | ".join(f"seed {s}" for s in seeds) + " | mean | min-max |",
