@@ -152,9 +152,12 @@ class HemiDiffPolicy(PreTrainedPolicy):
     def compute_losses(self, batch: dict[str, Tensor]) -> tuple[dict[str, Tensor], tuple[Tensor, Tensor]]:
         """Each expert's denoising loss (keyed by expert name) and the router's loss (key `router`) on one shared
         noisy sample, plus the router weights. An expert's loss only counts samples that carry its modality; the
-        router sees the experts' features and predictions detached. In training mode, `router_corruptions` (router-only
-        training) corrupt the observations first."""
+        router sees the experts' features and predictions detached. With `train_router_only`, those come from the
+        frozen experts the policy samples with (the EMA copy when there is one), so that the router learns the
+        weights of the experts it will weigh. In training mode, `router_corruptions` (router-only training) corrupt
+        the observations first."""
         self._check_state(batch)
+        experts = self.ema_model if self.config.train_router_only and self.ema_model is not None else self.model
         if self.training and self.corruptions is not None:
             batch, _ = self.corruptions(batch)
         actions = batch[ACTION]
@@ -162,13 +165,13 @@ class HemiDiffPolicy(PreTrainedPolicy):
         with torch.set_grad_enabled(torch.is_grad_enabled() and not self.config.train_router_only):
             # LeRobot diffusion's order of random draws (the encoders' random crop, the noise, the timesteps), so
             # that a single RGB expert trains exactly as LeRobot's DiffusionPolicy from the same seed.
-            conds, available = self.model.encode(batch)
+            conds, available = experts.encode(batch)
             noise = torch.randn_like(actions)
             timesteps = torch.randint(
                 0, self.noise_scheduler.config.num_train_timesteps, (batch_size,), device=actions.device
             )
             noisy = self.noise_scheduler.add_noise(actions, noise, timesteps)
-            expert_eps = self.model.expert_noise(noisy, timesteps, conds)
+            expert_eps = experts.expert_noise(noisy, timesteps, conds)
 
         valid = torch.ones(actions.shape[:2], dtype=actions.dtype, device=actions.device)
         if self.config.do_mask_loss_for_padding and f"{ACTION}_is_pad" in batch:

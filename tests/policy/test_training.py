@@ -162,6 +162,29 @@ def test_router_only_training_leaves_every_expert_parameter_bitwise_unchanged():
     assert all(torch.equal(ema_before[k], ema_after[k]) for k in ema_before)
 
 
+def test_router_only_training_weighs_the_experts_the_policy_samples_with():
+    """The router's composed loss uses the EMA experts (what `predict_action_chunk` samples with), not the raw ones."""
+    policy = HemiDiffPolicy(tiny_config(train_router_only=True, router_modality_dropout=0.0)).train()
+    with torch.no_grad():
+        for p in policy.ema_model.experts.parameters():
+            p.add_(0.05)
+    batch = random_batch(policy.config)
+
+    def router_loss(experts) -> torch.Tensor:
+        torch.manual_seed(0)
+        conds, available = experts.encode(batch)
+        noise = torch.randn_like(batch["action"])
+        timesteps = torch.randint(0, policy.noise_scheduler.config.num_train_timesteps, (noise.shape[0],))
+        eps = experts.expert_noise(policy.noise_scheduler.add_noise(batch["action"], noise, timesteps), timesteps, conds)
+        weights = policy.model.router(conds, available)
+        return _masked_mse(compose_noise(eps, *weights, policy.model.arm_masks), noise, torch.ones(noise.shape[:2]))
+
+    torch.manual_seed(0)
+    losses, _ = policy.compute_losses(batch)
+    assert torch.allclose(losses["router"], router_loss(policy.ema_model))
+    assert not torch.allclose(losses["router"], router_loss(policy.model))
+
+
 def test_train_experts_builds_only_the_named_experts():
     config = tiny_config(train_experts=["tactile"])
     policy = HemiDiffPolicy(config)
