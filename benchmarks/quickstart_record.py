@@ -37,8 +37,10 @@ REWARD_MEANING = (
 
 
 def stage_seconds(log: str) -> dict[str, int]:
-    names = {"1": "demos", "2": "train", "3": "eval"}  # a log numbers its stages k/3 or k/4 (4: the router trace)
-    found = re.findall(r"=== ([123])/[34] .*? done in (\d+) s", log)
+    # a log numbers its stages k/3, k/4 (4: the router trace) or k/5 (4: the corrupted-camera evaluation, 5: the
+    # router trace); only the CLI stages print a time
+    names = {"1": "demos", "2": "train", "3": "eval", "4": "eval_perturbed"}
+    found = re.findall(r"=== ([1-4])/[345] .*? done in (\d+) s", log)
     return {names[n]: int(s) for n, s in found}
 
 

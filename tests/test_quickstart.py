@@ -5,6 +5,7 @@ without the repository."""
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -141,3 +142,23 @@ def test_the_router_trace_episode_runs_on_the_evaluation_env_from_its_first_seed
                                        "right": {"pointcloud": 0.5, "tactile": 0.5}}}
     assert router_trace.describe(episode) == "left arm: pointcloud 0.62  tactile 0.38\nright arm: pointcloud 0.50  tactile 0.50"
 
+
+
+def test_the_corrupted_camera_evaluation_runs_on_the_same_seeds_and_sensors_with_the_perturbation(tmp_path):
+    job = job_of(tmp_path, "--seed", "3", "--num-points", "64")
+    checkpoint = tmp_path / "ckpt"
+    nominal = [str(c) for c in main_job.eval_command(job, checkpoint, tmp_path / "eval")]
+    perturbed = [str(c) for c in main_job.eval_command(job, checkpoint, tmp_path / "eval_lit", perturbed=True)]
+    assert json.loads(value(perturbed, "--env.perturbations")) == json.loads(main_job.CORRUPTED_CAMERA)
+    assert [c for c in perturbed if not c.startswith(("--env.perturbations=", "--output_dir="))] == [
+        c for c in nominal if not c.startswith("--output_dir=")]
+    assert job.env_config(perturbed=True).perturbations == json.loads(main_job.CORRUPTED_CAMERA)
+    assert job.env_config().perturbations is None
+    # the default is the cpu protocol's lighting row
+    protocol = json.loads((Path(__file__).resolve().parents[1] / "benchmarks" / "protocols" / "cpu.json").read_text())
+    assert protocol["robustness"]["perturbations"]["lighting"] == json.loads(main_job.CORRUPTED_CAMERA)
+    assert job_of(tmp_path, "--perturbation", "none").perturbation is None
+    assert job_of(tmp_path, "--perturbation", '{"occlusion_patch": {"camera": "top"}}').perturbation == {
+        "occlusion_patch": {"camera": "top"}}
+    with pytest.raises(SystemExit):
+        job_of(tmp_path, "--perturbation", '{"lightning": {}}')

@@ -1,8 +1,9 @@
 """`hemidiff-quickstart`: the project's main job, end to end on a CPU (`lerobot_hemidiff.workflows.main_job`).
 
-Scripted demos -> `lerobot-train` -> `lerobot-eval` -> the router weights over one more episode, from the config
-files train.json and eval.json (`--config-dir`, default: the packaged ones); each option below overrides one field of
-them for every stage. Every stage is resumable; the evaluation is rerun only with `--force-eval`.
+Scripted demos -> `lerobot-train` -> `lerobot-eval`, nominal and with a corrupted camera -> the router weights over
+one more episode of each, from the config files train.json and eval.json (`--config-dir`, default: the packaged
+ones); each option below overrides one field of them for every stage. Every stage is resumable; the evaluations are
+rerun only with `--force-eval`.
 """
 
 from __future__ import annotations
@@ -44,10 +45,15 @@ def parse_args(argv: list[str] | None = None) -> MainJobOptions:
                         "evaluation results go")
     parser.add_argument("--seed", type=int, help="seed of demos and training (evaluation: seed + "
                         f"{main_job.EVAL_SEED_OFFSET})")
-    parser.add_argument("--force-eval", action="store_true", help="re-run the evaluation even if results exist")
+    parser.add_argument("--force-eval", action="store_true", help="re-run the evaluations even if results exist")
+    parser.add_argument("--perturbation", default=MainJobOptions.perturbation,
+                        type=lambda text: None if text == "none" else text,
+                        help="JSON `--env.perturbations` of the second evaluation, on the same seeds (default: "
+                        f"{MainJobOptions.perturbation}, a dimmed scene); `none`: no second evaluation")
     options = MainJobOptions(**vars(parser.parse_args(argv)))
     try:
         main_job.check_config_dir(options.config_dir)
+        main_job.parse_perturbation(options.perturbation)
     except ValueError as err:
         parser.error(str(err))
     return options

@@ -4,8 +4,11 @@
 2. train a HemiDiff on them with LeRobot's own `lerobot-train --config_path=<config dir>/train.json`;
 3. evaluate the checkpoint in simulation with `lerobot-eval --config_path=<config dir>/eval.json`, printing the
    success rate and where the checkpoint and the rollout videos are;
-4. run one more episode from the evaluation's first seed, printing each arm's mean router weight per expert and
-   writing the weights per chunk (router_weights.json, and router_weights.png with matplotlib) next to the videos.
+4. evaluate it again on the same seeds with a corrupted camera (`perturbation`, default `CORRUPTED_CAMERA`: every
+   light dimmed, which the depth behind the point cloud does not see), evaluation only;
+5. run one more episode from the evaluation's first seed, nominal and corrupted, printing each arm's mean router
+   weight per expert and writing the weights per chunk (router_weights.json, and router_weights.png with
+   matplotlib) next to the videos.
 
 The run's settings are two LeRobot config files, train.json and eval.json, in `MainJobOptions.config_dir`: by default
 the ones packaged next to this module (`CONFIG_DIR`). Every other option overrides one field of them for every stage
@@ -32,6 +35,9 @@ CONFIG_DIR = Path(resources.files(__name__))
 """The packaged config files' folder (this package's own: train.json, eval.json)."""
 EVAL_SEED_OFFSET = 10_000
 """With `seed` S the evaluation runs from seed S + EVAL_SEED_OFFSET, away from the demos' seeds S, S+1, ..."""
+CORRUPTED_CAMERA = '{"lighting": {"brightness": [0.3, 0.6]}}'
+"""The perturbed evaluation's default `--env.perturbations`: every light scaled by one factor in [0.3, 0.6] per
+episode (the `cpu` protocol's lighting row)."""
 
 
 @dataclass
@@ -57,6 +63,7 @@ class MainJobOptions:
     inference_steps: int | None = None
     seed: int | None = None  # demos and training; the evaluation: seed + EVAL_SEED_OFFSET
     force_eval: bool = False
+    perturbation: str | None = CORRUPTED_CAMERA  # JSON `--env.perturbations` of stage 4; None: no stage 4
 
 
 def check_config_dir(config_dir: Path) -> None:
@@ -94,6 +101,8 @@ class MainJob:
         self.steps = options.steps or self.train["steps"]
         root = self.workdir.resolve()
         self.data_dir, self.train_dir, self.eval_dir = root / "data", root / "train", root / "eval"
+        self.perturbation = parse_perturbation(options.perturbation)
+        self.perturbed_eval_dir = root / "eval_perturbed"
         self.checkpoint = last_checkpoint(self.train_dir)
 
     def crop_flags(self) -> list:
@@ -111,11 +120,14 @@ class MainJob:
         """`--policy.*` flags of `sampler_overrides`."""
         return [f"--policy.{k}={v}" for k, v in self.sampler_overrides().items()]
 
-    def env_config(self):
-        """The evaluation env as lerobot-eval builds it from eval.json and the overrides (for the router trace)."""
+    def env_config(self, perturbed: bool = False):
+        """The evaluation env as lerobot-eval builds it from eval.json and the overrides (for the router trace), with
+        the perturbation of stage 4 when `perturbed`."""
         from lerobot_hemidiff.env_config import BimanualEnvConfig
 
         fields = {k: v for k, v in self.eval["env"].items() if k != "type"}
+        if perturbed:
+            fields["perturbations"] = self.perturbation
         fields.update(task=self.task, difficulty=json.loads(self.difficulty) if self.difficulty.startswith("{")
                       else self.difficulty, modalities=self.modalities)
         if self.num_points:
@@ -123,6 +135,24 @@ class MainJob:
         if self.workspace_box:
             fields["workspace_box"] = self.workspace_box
         return BimanualEnvConfig(**fields)
+
+
+def parse_perturbation(text: str | None) -> dict | None:
+    """`--perturbation`'s JSON as the env's `perturbations` dict (None: no perturbed evaluation)."""
+    if text is None:
+        return None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ValueError(f"--perturbation must be a JSON object of gym_bimanual perturbations, e.g. "
+                         f"{CORRUPTED_CAMERA}, got {text!r}: {err}") from err
+    if not isinstance(value, dict) or not value:
+        raise ValueError(f"--perturbation must be a non-empty JSON object of gym_bimanual perturbations, e.g. "
+                         f"{CORRUPTED_CAMERA}, got {text!r}")
+    from gym_bimanual.perturbations import parse_perturbations
+
+    parse_perturbations(value)  # raises naming an unknown perturbation or a bad setting
+    return value
 
 
 def last_checkpoint(train_dir: Path) -> Path:
@@ -186,8 +216,9 @@ def train_command(job: MainJob, data: Path, train_dir: Path) -> list:
     ]
 
 
-def eval_command(job: MainJob, checkpoint: Path, eval_dir: Path) -> list:
-    """The `lerobot-eval` call of stage 3, with the demonstrations' sensor settings."""
+def eval_command(job: MainJob, checkpoint: Path, eval_dir: Path, perturbed: bool = False) -> list:
+    """The `lerobot-eval` call of stage 3 (of stage 4, on the same seeds, when `perturbed`), with the demonstrations'
+    sensor settings."""
     o = job.options
     cmd = [
         BIN / "lerobot-eval", f"--config_path={Path(o.config_dir) / 'eval.json'}", f"--policy.path={checkpoint}",
@@ -202,54 +233,84 @@ def eval_command(job: MainJob, checkpoint: Path, eval_dir: Path) -> list:
         cmd.append(f"--eval.n_episodes={o.eval_episodes}")
     if o.seed is not None:
         cmd.append(f"--seed={job.eval_seed}")
+    if perturbed:
+        cmd.append(f"--env.perturbations={json.dumps(job.perturbation)}")
     return [*cmd, *job.sampler_flags()]
 
 
 def router_weights(job: MainJob, checkpoint: Path, out: Path) -> None:
-    """Stage 4: one episode from the evaluation's first seed; prints the mean router weights per arm and writes them
-    per chunk to `out`/router_weights.json (and .png when matplotlib is installed)."""
+    """Stage 5: one episode from the evaluation's first seed, nominal and (with a perturbation) perturbed; prints the
+    mean router weights per arm of each and writes them per chunk to `out`/router_weights.json (and .png when
+    matplotlib is installed)."""
     from lerobot_hemidiff.workflows import router_trace
 
-    print(f"\n=== 4/4 router weights over one episode (seed {job.eval_seed})", flush=True)
-    episode = router_trace.trace(job.env_config(), checkpoint, job.eval_seed, **job.sampler_overrides())
+    print(f"\n=== 5/5 router weights over one episode (seed {job.eval_seed})", flush=True)
+    cases = {"nominal": router_trace.trace(job.env_config(), checkpoint, job.eval_seed, **job.sampler_overrides())}
+    if job.perturbation:
+        cases[perturbation_name(job)] = router_trace.trace(job.env_config(perturbed=True), checkpoint, job.eval_seed,
+                                                           **job.sampler_overrides())
     out.mkdir(parents=True, exist_ok=True)
-    (out / "router_weights.json").write_text(json.dumps(episode, indent=1))
-    print(router_trace.describe(episode))
+    (out / "router_weights.json").write_text(json.dumps(cases, indent=1))
+    for case, episode in cases.items():
+        print(f"{case}:\n{router_trace.describe(episode)}")
     try:
-        router_trace.plot({"nominal": episode}, out / "router_weights.png", title=f"{job.task} ({job.difficulty})")
+        router_trace.plot(cases, out / "router_weights.png", title=f"{job.task} ({job.difficulty})")
         print(f"router plot:  {out / 'router_weights.png'}")
     except ImportError:
         print(f"router plot:  not drawn (matplotlib is not installed: pip install 'lerobot_policy_hemidiff[bench]'); "
               f"weights per chunk in {out / 'router_weights.json'}")
 
 
+def perturbation_name(job: MainJob) -> str:
+    """The perturbed evaluation's name in the output, e.g. `lighting`."""
+    return "+".join(job.perturbation)
+
+
+def evaluate(job: MainJob, stage: str, eval_dir: Path, perturbed: bool = False) -> dict:
+    """Run one evaluation stage unless its results are there (rerun with `force_eval`); its overall results."""
+    info_file = eval_dir / "eval_info.json"
+    if job.options.force_eval or not info_file.exists():
+        if eval_dir.exists():
+            shutil.rmtree(eval_dir)
+        run_stage(stage, eval_command(job, job.checkpoint, eval_dir, perturbed))
+    info = json.loads(info_file.read_text())
+    return info.get("overall", info.get("aggregated", {}))
+
+
+def success_line(overall: dict) -> str:
+    success = overall.get("pc_success")
+    return f"{success:.1f}%" if success is not None else f"(evaluation summary: {overall})"
+
+
 def run(options: MainJobOptions) -> None:
-    """The four stages, each skipped when its result is there (the evaluation rerun with `force_eval`), then a
-    summary: success rate, checkpoint, first rollout video, results file."""
+    """The five stages, each skipped when its result is there (the evaluations rerun with `force_eval`), then a
+    summary: success rates, checkpoint, first rollout video, results files."""
     job = MainJob(options)
-    run_stage("1/4 scripted demonstrations", demo_command(job, job.data_dir))
+    run_stage("1/5 scripted demonstrations", demo_command(job, job.data_dir))
 
     done = job.train_dir / "checkpoints" / f"{job.steps:06d}" / "pretrained_model" / "model.safetensors"
     if done.exists():
-        print(f"\n=== 2/4 training: already done ({job.checkpoint})")
+        print(f"\n=== 2/5 training: already done ({job.checkpoint})")
     else:
-        run_stage("2/4 training HemiDiff (lerobot-train)", train_command(job, job.data_dir, job.train_dir))
+        run_stage("2/5 training HemiDiff (lerobot-train)", train_command(job, job.data_dir, job.train_dir))
 
-    info_file = job.eval_dir / "eval_info.json"
-    if options.force_eval or not info_file.exists():
-        if job.eval_dir.exists():
-            shutil.rmtree(job.eval_dir)
-        run_stage("3/4 evaluation (lerobot-eval)", eval_command(job, job.checkpoint, job.eval_dir))
+    nominal = evaluate(job, "3/5 evaluation (lerobot-eval)", job.eval_dir)
+    perturbed = None
+    if job.perturbation:
+        perturbed = evaluate(job, f"4/5 evaluation with a corrupted camera: {json.dumps(job.perturbation)} "
+                             "(lerobot-eval, same seeds)", job.perturbed_eval_dir, perturbed=True)
+    else:
+        print("\n=== 4/5 corrupted-camera evaluation: skipped (no --perturbation)")
 
     videos = sorted((job.eval_dir / "videos").rglob("*.mp4")) if (job.eval_dir / "videos").exists() else []
     router_weights(job, job.checkpoint, videos[0].parent if videos else job.eval_dir)
 
-    info = json.loads(info_file.read_text())
-    overall = info.get("overall", info.get("aggregated", {}))
-    success = overall.get("pc_success")
     print("\n" + "=" * 60)
-    print(f"task {job.task} ({job.difficulty}), {overall.get('n_episodes', '?')} evaluation episodes")
-    print(f"success rate: {success:.1f}%" if success is not None else f"evaluation summary: {overall}")
+    print(f"task {job.task} ({job.difficulty}), {nominal.get('n_episodes', '?')} evaluation episodes")
+    print(f"success rate: {success_line(nominal)}")
+    if perturbed is not None:
+        print(f"success rate, {perturbation_name(job)}: {success_line(perturbed)}")
     print(f"checkpoint:   {job.checkpoint}")
     print(f"rollout video: {videos[0] if videos else '(none written)'}")
-    print(f"results:      {info_file}")
+    print(f"results:      {job.eval_dir / 'eval_info.json'}"
+          + (f", {job.perturbed_eval_dir / 'eval_info.json'}" if perturbed is not None else ""))
