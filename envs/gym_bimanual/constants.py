@@ -22,6 +22,8 @@ ARM_DIMS = {arm: (*ARM_JOINT_DIMS[arm], gripper) for arm, gripper in zip(ARMS, G
 """Action / ``agent_pos`` dims of each arm, its joints then its gripper: left 0-6, right 7-13."""
 STATE_NAMES = tuple(f"{arm}_{joint}" for arm in ARMS for joint in (*ARM_JOINT_NAMES, "gripper"))
 """Names of the 14 action / state dims, in order (LeRobot feature ``names``)."""
+ARM_CHAINS = {arm: (f"{arm}/arm_mount", f"{arm}/tcp") for arm in ARMS}
+"""Each arm's kinematic chain in the robot's MJCF: (base body, TCP site)."""
 
 # ------------------------------------------------------------------------------------------------- sensors
 CAMERAS = ("top", "left_wrist", "right_wrist")

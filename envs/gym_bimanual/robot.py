@@ -28,6 +28,7 @@ import numpy as np
 
 from gym_bimanual.constants import (  # noqa: F401  (the action layout, also read as robot.<name>)
     ACTION_DIM,
+    ARM_CHAINS,
     ARM_INDICES,
     ARM_JOINT_NAMES,
     ARMS,
@@ -44,9 +45,9 @@ ARM_JOINTS = {arm: tuple(f"{arm}/{j}" for j in ARM_JOINT_NAMES) for arm in ARMS}
 """Full joint names per arm, in action order."""
 FINGER_JOINTS = {arm: (f"{arm}/left_finger", f"{arm}/right_finger") for arm in ARMS}
 """The two slide joints of each gripper (driven together by the normalised gripper command)."""
-BASE_BODIES = {arm: f"{arm}/arm_mount" for arm in ARMS}
+BASE_BODIES = {arm: ARM_CHAINS[arm][0] for arm in ARMS}
 GRIPPER_LINKS = {arm: f"{arm}/gripper_link" for arm in ARMS}
-TCP_SITES = {"left": "left/tcp", "right": "right/tcp"}
+TCP_SITES = {arm: ARM_CHAINS[arm][1] for arm in ARMS}
 TCP_OFFSET = 0.135
 """Distance (m) of the TCP site ahead of ``gripper_link`` along its x axis (between the fingertips)."""
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
-from gym_bimanual.constants import ARM_DIMS, ARM_JOINT_DIMS
+from gym_bimanual.constants import ARM_CHAINS, ARM_DIMS, ARM_JOINT_DIMS
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
@@ -205,9 +205,9 @@ class HemiDiffConfig(PreTrainedConfig):
     # is stored in the checkpoint, so a trained policy carries its kinematics.
     robot_description: str | None = None
     # Left arm's base body/link and TCP site/body/link in the robot description.
-    left_arm_chain: tuple[str, str] = ("left/arm_mount", "left/tcp")
+    left_arm_chain: tuple[str, str] = ARM_CHAINS["left"]
     # Right arm's base body/link and TCP site/body/link in the robot description.
-    right_arm_chain: tuple[str, str] = ("right/arm_mount", "right/tcp")
+    right_arm_chain: tuple[str, str] = ARM_CHAINS["right"]
     # Action dims of the left arm's joints in chain order (grippers stay outside FK).
     left_arm_joint_dims: list[int] = field(default_factory=lambda: list(ARM_JOINT_DIMS["left"]))
     # Action dims of the right arm's joints in chain order.

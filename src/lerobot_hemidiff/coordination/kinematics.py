@@ -20,7 +20,7 @@ import numpy as np
 import pytorch_kinematics as pk
 import pytorch_kinematics.mjcf as pk_mjcf
 import torch
-from gym_bimanual.constants import ARM_JOINT_DIMS
+from gym_bimanual.constants import ARM_CHAINS, ARM_JOINT_DIMS
 from torch import nn
 
 DEFAULT_ROBOT_DESCRIPTION = Path(__file__).parent / "assets" / "bimanual_robot.xml"
@@ -263,7 +263,7 @@ class BimanualKinematics(nn.Module):
         super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs)
 
 
-DEFAULT_LEFT_ARM = ArmChain(root="left/arm_mount", tcp="left/tcp", joint_dims=ARM_JOINT_DIMS["left"])
+DEFAULT_LEFT_ARM = ArmChain(*ARM_CHAINS["left"], joint_dims=ARM_JOINT_DIMS["left"])
 """The packaged robot's left arm: its six joints' action dims (its gripper stays outside FK)."""
-DEFAULT_RIGHT_ARM = ArmChain(root="right/arm_mount", tcp="right/tcp", joint_dims=ARM_JOINT_DIMS["right"])
+DEFAULT_RIGHT_ARM = ArmChain(*ARM_CHAINS["right"], joint_dims=ARM_JOINT_DIMS["right"])
 """The packaged robot's right arm: its six joints' action dims (its gripper stays outside FK)."""
