@@ -1,4 +1,5 @@
-"""benchmarks.reproduce: Wilson intervals, target verdicts in the report, and an end-to-end micro run (slow)."""
+"""benchmarks.reproduce: Wilson intervals, target verdicts, the oracle and retrained-router rows and the cells' provenance in
+the report, and an end-to-end micro run (slow)."""
 
 from __future__ import annotations
 
@@ -14,9 +15,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 from benchmarks import schema
-from benchmarks.reproduce import budget
-from benchmarks.reproduce.methods import eval_flags, modalities_of, trained_by
-from benchmarks.reproduce.report import failed_modality_paired, heterogeneous_paired, markdown, paired, targets
+from benchmarks.reproduce import budget, cells, records
+from benchmarks.reproduce.methods import SAME_KIND_CORRUPTIONS, eval_flags, modalities_of, same_kind_corruptions, trained_by
+from benchmarks.reproduce.report import (ORACLE, cell_records, failed_modality_paired, heterogeneous_paired, markdown,
+                                         oracle, paired, targets)
 from benchmarks.reproduce.stats import mcnemar_exact, summarize, wilson
 
 
@@ -76,7 +78,15 @@ def test_budget_projects_from_measured_rates(tmp_path):
     evals = by_stage["LiftTray-v0: nominal evaluations, 50 episodes"]
     assert evals["count"] == len(protocol["methods"]) and evals["seconds"] == 50 * len(protocol["methods"])
     robustness = by_stage["LiftTray-v0: robustness, 50 episodes"]
-    assert robustness["count"] == 3 * len(protocol["robustness"]["perturbations"])
+    assert robustness["count"] == len(protocol["robustness"]["methods"]) * len(protocol["robustness"]["perturbations"])
+    assert {"expert_rgb", "expert_pointcloud", "expert_tactile", "hemidiff_robust"} <= set(protocol["robustness"]["methods"])
+    router = by_stage[f"LiftTray-v0: router retrainings ['hemidiff_robust'] at {protocol['router_retraining']['steps']} steps"]
+    assert router["count"] == 1 and router["seconds"] == protocol["router_retraining"]["steps"]  # at hemidiff's rate
+    assert budget.probed(protocol, protocol["methods"], ["diffusion_blind", "diffusion"]) == [
+        "diffusion_blind", "diffusion", "hemidiff", "feature_concat"]  # not hemidiff_robust: at hemidiff's rates
+    assert "feature_concat" in budget.probed(protocol, ["hemidiff"], [])  # the heterogeneous stage trains one
+    diagnostics = by_stage["diagnostics: one episode per task and case of ['hemidiff', 'hemidiff_robust']"]
+    assert diagnostics["count"] == diagnostics["seconds"] == 2 * (1 + len(protocol["robustness"]["perturbations"]))
     projection = {"protocol": "cpu", "machine": "test", "load": [], "rows": rows, "jobs": 2, "threads": 1,
                   "rates": {t: rate() for t in protocol["tasks"]}}
     total = sum(r["seconds"] for r in rows) / 3600
@@ -101,7 +111,8 @@ def _synthetic(rates: dict[str, float], dropped: dict[str, float]) -> dict:
     """A results dict in the runner's schema with made-up rates (a fixture for the report, not a result)."""
     protocol = json.loads((ROOT / "benchmarks" / "protocols" / "micro.json").read_text())
     task = protocol["tasks"][0]
-    cell = lambda r: {**summarize([True] * round(50 * r) + [False] * (50 - round(50 * r)))}
+    outcomes = lambda r: [True] * round(50 * r) + [False] * (50 - round(50 * r))
+    cell = lambda r: {**summarize(outcomes(r)), "per_episode": outcomes(r), "seeds": list(range(100000, 100050))}
     return {
         "protocol": "micro",
         "protocol_settings": protocol,
@@ -126,8 +137,9 @@ def test_report_flags_missed_targets():
     report = markdown(results)
     assert "**NO**" in report and "Where HemiDiff falls short" in report
     assert "| HemiDiff (full) | -6 (-11%) |" in report  # change from nominal, in points and relative
-    good = _synthetic(
-        {"expert_rgb": 0.4, "feature_concat": 0.4, "hemidiff": 0.6}, {"feature_concat": 0.1, "hemidiff": 0.5}
+    good = _synthetic(  # + 16 points over diffusion (8 episodes only HemiDiff solved: p = 0.008), experts at parity
+        {"diffusion": 0.44, "expert_rgb": 0.4, "expert_pointcloud": 0.36, "feature_concat": 0.4, "hemidiff": 0.6},
+        {"feature_concat": 0.1, "hemidiff": 0.5},
     )
     assert all(r["holds"] for r in targets(good)) and "falls short" not in markdown(good)
 
@@ -173,6 +185,143 @@ def test_report_pairs_hemidiff_with_the_best_single_expert_and_feature_concat_on
     assert {r["other"] for r in paired(results)} == {"expert_tactile"}
 
 
+def _outcomes(results: dict, method: str, task: str, wins: list[bool], perturbation: str | None = None) -> None:
+    """Set `method`'s cell on `task` (nominal, or under `perturbation`) to these per-episode outcomes."""
+    table = results["cells"] if perturbation is None else results.setdefault("robustness", {})
+    cell = {**summarize(wins), "per_episode": wins, "seeds": list(range(100000, 100000 + len(wins)))}
+    if perturbation is None:
+        table.setdefault(method, {})[task] = cell
+    else:
+        table.setdefault(method, {}).setdefault(task, {})[perturbation] = cell
+
+
+def test_oracle_router_succeeds_on_a_seed_where_any_single_expert_does():
+    results = _synthetic({"hemidiff": 0.5}, {})
+    task = results["tasks"][0]
+    results["protocol_settings"]["robustness"]["methods"] = ["expert_rgb", "expert_tactile", "hemidiff"]
+    _outcomes(results, "expert_rgb", task, [True, False, False, False], "modality_dropped")
+    assert oracle(results, task, "modality_dropped") is None  # the tactile expert's cell is missing
+    _outcomes(results, "expert_tactile", task, [False, False, True, False], "modality_dropped")
+    best = oracle(results, task, "modality_dropped")
+    assert best["per_episode"] == [True, False, True, False] and best["success_rate"] == 0.5
+    assert best["experts"] == ["expert_rgb", "expert_tactile"]
+    assert f"| {ORACLE} | — | 50% [15, 85] (n=4) |" in markdown(results)  # no nominal expert cells: "—"
+    results["robustness"]["expert_tactile"][task]["modality_dropped"]["seeds"] = [1, 2, 3, 4]
+    assert oracle(results, task, "modality_dropped") is None  # other seeds: not paired
+
+
+def test_report_pools_hemidiff_against_lerobot_diffusion_and_checks_the_issue_targets():
+    results = _synthetic({}, {})
+    protocol = results["protocol_settings"]
+    protocol["tasks"] = results["tasks"] = ["LiftTray-v0", "Handover-v0"]
+    protocol["robustness"]["tasks"] = ["LiftTray-v0"]
+    results["settings"]["Handover-v0"] = results["settings"]["LiftTray-v0"]
+    protocol["robustness"]["perturbations"]["occlusion"] = {"occlusion_patch": {"camera": "top", "size": 0.3}}
+    win = lambda k, n=10: [True] * k + [False] * (n - k)
+    for task in results["tasks"]:  # per task HemiDiff 8/10, diffusion 5/10, RGB expert 2/10, point cloud 4/10
+        for method, k in (("hemidiff", 8), ("diffusion", 5), ("expert_rgb", 2), ("expert_pointcloud", 4)):
+            _outcomes(results, method, task, win(k))
+    results["methods"] = ["diffusion", "expert_rgb", "expert_pointcloud", "hemidiff"]
+    rows = [r for r in paired(results) if r["other"] == "diffusion"]
+    assert [(r["tasks"], r["a_only"], r["b_only"], r["n"]) for r in rows] == [
+        ("LiftTray-v0", 3, 0, 10), ("Handover-v0", 3, 0, 10), ("all tasks", 6, 0, 20)]
+    assert rows[-1]["p_value"] == pytest.approx(2 / 2**6)
+    _outcomes(results, "hemidiff", "LiftTray-v0", win(6), "occlusion")  # drops 20 points
+    _outcomes(results, "diffusion", "LiftTray-v0", win(1), "occlusion")  # drops 40
+    verdicts = {r["target"]: (r["holds"], r["test"]) for r in targets(results)}
+    over = "Nominal, pooled over the tasks: HemiDiff >= LeRobot diffusion-RGB + 10 points with p < 0.05"
+    assert verdicts[over] == (True, "McNemar: 6 vs 0 of 20, p = 0.0312")
+    rgb = ("Nominal, pooled over the tasks: single expert: rgb (DP analog) within 6 points of LeRobot diffusion-RGB "
+           "(or p > 0.2)")
+    assert verdicts[rgb] == (False, "McNemar: 0 vs 6 of 20, p = 0.0312")  # 30 points below, p < 0.2
+    cloud = rgb.replace("rgb", "pointcloud").replace("6 points", "10 points")
+    assert verdicts[cloud] == (True, "McNemar: 0 vs 2 of 20, p = 0.5")  # 10 points below: within
+    assert verdicts["LiftTray-v0, occlusion: HemiDiff >= 60%"] == (True, "Wilson 95% [31, 83]")
+    drop = "LiftTray-v0, occlusion: HemiDiff's drop from nominal <= half of LeRobot diffusion-RGB's"
+    assert verdicts[drop] == (True, "McNemar: 5 vs 0 of 10, p = 0.0625")
+    _outcomes(results, "hemidiff", "LiftTray-v0", win(5), "occlusion")  # drops 30 > 40 / 2
+    assert {r["target"]: r["holds"] for r in targets(results)}[drop] is False
+    assert f"| {drop} | 30.0 | 40.0 | McNemar: 4 vs 0 of 10, p = 0.125 | **NO** |" in markdown(results)
+    del results["cells"]["diffusion"]["Handover-v0"]  # not every task: not measured
+    assert {r["target"]: r["holds"] for r in targets(results)}[over] is None
+
+
+def test_report_names_every_training_corruption_and_the_perturbations_no_training_saw():
+    from gym_bimanual.perturbations import KINDS
+
+    from lerobot_hemidiff.corruptions import CORRUPTIONS
+
+    assert set(SAME_KIND_CORRUPTIONS) == set(KINDS)
+    assert {c for same in SAME_KIND_CORRUPTIONS.values() for c in same} <= set(CORRUPTIONS)
+    results = _synthetic({"hemidiff": 0.5, "hemidiff_robust": 0.5}, {})
+    results["protocol_settings"] = json.loads((ROOT / "benchmarks" / "protocols" / "cpu.json").read_text())
+    corruptions = results["protocol_settings"]["router_retraining"]["corruptions"]
+    assert set(corruptions) <= set(CORRUPTIONS)
+    report = markdown(results)
+    assert "## HemiDiff, router retrained on corrupted observations" in report
+    assert ", ".join(f"`{c}`" for c in corruptions) + "." in report
+    assert "| occlusion | `occlusion_patch` | `rgb_coarse_dropout` |" in report
+    assert "| push | `push` | none: no training saw this kind |" in report
+    assert "| modality_dropped | `drop_modality` | none: no training saw this kind |" in report
+    assert same_kind_corruptions({"lighting": {}}, ["rgb_gamma", "rgb_noise"]) == ["rgb_gamma"]
+    with pytest.raises(ValueError, match=r"kinds \['smoke'\] are not in methods.SAME_KIND_CORRUPTIONS"):
+        same_kind_corruptions({"smoke": {}}, corruptions)
+
+
+def test_router_weights_under_each_perturbation_are_tabled():
+    results = _synthetic({"hemidiff": 0.5}, {})
+    weights = {"left": {"rgb": 0.7, "tactile": 0.3}, "right": {"rgb": 0.4, "tactile": 0.6}}
+    results["diagnostics"] = {"LiftTray-v0": {case: {"success": False, "router_weights_mean": weights,
+                                                     "expert_cosine_mean": {"rgb|tactile": 0.5}}
+                                              for case in ("nominal", "modality_dropped")}}
+    results["diagnostics_retrained"] = {"LiftTray-v0": {"modality_dropped": {
+        "success": True, "router_weights_mean": {arm: {"rgb": 1.0, "tactile": 0.0} for arm in ("left", "right")}}}}
+    report = markdown(results).splitlines()
+    assert "## Router weights under each perturbation" in report
+    assert ("| HemiDiff (full) | LiftTray-v0 | modality_dropped | False | rgb 0.70, tactile 0.30 | rgb 0.40, "
+            "tactile 0.60 |") in report
+    assert ("| HemiDiff, router retrained on corrupted observations | LiftTray-v0 | modality_dropped | True | "
+            "rgb 1.00, tactile 0.00 | rgb 1.00, tactile 0.00 |") in report
+
+
+def test_a_cell_records_its_evaluation_and_the_training_of_its_checkpoint(tmp_path):
+    training = records.Span().finish(log="logs/train.log")
+    assert set(training) == {"git_commit", "git_dirty", "started_at", "finished_at", "seconds", "load_average_before",
+                             "load_average_after", "log"}
+    assert training["git_commit"] == records.CODE["git_commit"] and len(training["load_average_after"]) == 3
+    assert records.read_training(tmp_path) is None  # trained before checkpoints kept a record
+    records.write_training(tmp_path, training)
+    cell = records.cell(tmp_path, records.Span())
+    assert cell["training"] == training and cell["evaluation"]["started_at"] <= cell["evaluation"]["finished_at"]
+    results = _synthetic({"hemidiff": 0.5, "expert_rgb": 0.5}, {"hemidiff": 0.5})
+    results["cells"]["hemidiff"]["LiftTray-v0"]["provenance"] = cell
+    results["robustness"]["hemidiff"]["LiftTray-v0"]["modality_dropped"]["provenance"] = {**cell, "training": None}
+    assert [path for path, record in cell_records(results) if record] == [
+        "cells / hemidiff / LiftTray-v0", "robustness / hemidiff / LiftTray-v0 / modality_dropped"]
+    report = markdown(results)
+    commit = records.CODE["git_commit"] or "outside git"
+    assert f"| {commit} | 2 | {cell['evaluation']['started_at']} to {cell['evaluation']['started_at']} | 1 |" in report
+    assert "Without a record: 1 cells (evaluated before cells kept one), 1 checkpoints" in report
+
+
+def test_the_retrained_router_starts_from_the_hemidiff_checkpoint_with_the_protocols_corruptions(tmp_path, monkeypatch):
+    protocol = json.loads((ROOT / "benchmarks" / "protocols" / "cpu.json").read_text())
+    setting = {"difficulty": "easy", "demos": 3, "steps": 1500}
+    runs = []
+    monkeypatch.setattr(cells, "demos", lambda work, protocol, task, difficulty, n: tmp_path / "data")
+    monkeypatch.setattr(cells, "lerobot_train", lambda work, protocol, out, steps, flags, data: runs.append(
+        (out.name, steps, flags)) or (cells.final_checkpoint(out, steps), 1.0))
+    checkpoint, _ = cells.train(tmp_path, protocol, "hemidiff_robust", "LiftTray-v0", setting)
+    (base, base_steps, _), (robust, steps, flags) = runs
+    assert base.startswith("hemidiff__") and base_steps == 1500 and robust.startswith("hemidiff_robust__")
+    assert steps == protocol["router_retraining"]["steps"] and checkpoint.parent.name == f"{steps:06d}"
+    hemidiff = cells.final_checkpoint(tmp_path / "train" / base, 1500)
+    assert flags[:3] == [f"--policy.path={hemidiff}", "--policy.train_router_only=true",
+                         f"--policy.router_corruptions={json.dumps(protocol['router_retraining']['corruptions'])}"]
+    assert "--batch_size=32" in flags and flags[-1] == "--dataset.episodes=[0,1,2]"
+    assert not cells.trained(tmp_path, protocol, "hemidiff_robust", "LiftTray-v0", setting)
+
+
 def _run(work: Path, results: Path, capsys, *extra: str) -> str:
     """The runner in this process on the micro protocol (what it printed); `--jobs 1`, so no threads."""
     from benchmarks.reproduce.__main__ import main
@@ -215,9 +364,30 @@ def test_micro_end_to_end_calibration_and_resume(tmp_path, capsys):
         assert results["cells"][rgb_policy][task]["env_modalities"] == ["rgb"]
     assert results["cells"]["diffusion_blind"][task]["env_modalities"] == []
     # the single expert is the HemiDiff checkpoint with the other experts disabled, on an env that observes tactile
-    expert = results["cells"]["expert_tactile"][task]
-    assert expert["checkpoint"] == results["cells"]["hemidiff"][task]["checkpoint"]
+    expert, hemidiff = results["cells"]["expert_tactile"][task], results["cells"]["hemidiff"][task]
+    assert expert["checkpoint"] == hemidiff["checkpoint"]
     assert expert["env_modalities"] == ["tactile"] and expert["train_seconds"] is None
+    # every cell records its evaluation and the training of its checkpoint (reused checkpoints: the same record)
+    commit = schema.load(out)["sections"][0]["provenance"]["git_commit"]
+    for path, record in cell_records(results):
+        assert record["evaluation"]["git_commit"] == commit and record["training"]["git_commit"] == commit, path
+        assert record["evaluation"]["started_at"] <= record["evaluation"]["finished_at"], path
+        assert len(record["evaluation"]["load_average_before"]) == 3, path
+    assert expert["provenance"]["training"] == hemidiff["provenance"]["training"]
+    assert results["diagnostics"][task]["nominal"]["provenance"]["training"] == hemidiff["provenance"]["training"]
+    # the retrained router: 2 router-only steps from the HemiDiff checkpoint, on the protocol's corruptions
+    robust = results["cells"]["hemidiff_robust"][task]
+    assert robust["checkpoint"].endswith("000002/pretrained_model") and robust["checkpoint"] != hemidiff["checkpoint"]
+    assert robust["provenance"]["training"] != hemidiff["provenance"]["training"]
+    robust_config = json.loads((work / robust["checkpoint"] / "train_config.json").read_text())
+    assert robust_config["policy"]["train_router_only"] is True
+    assert robust_config["policy"]["router_corruptions"] == ["rgb_gamma", "pointcloud_dropout", "tactile_dead_pad"]
+    assert robust_config["policy"]["pretrained_path"] == str(work / hemidiff["checkpoint"])
+    for method in ("expert_tactile", "hemidiff_robust"):  # the robustness rows of a single expert and the new router
+        assert results["robustness"][method][task]["modality_dropped"]["seeds"] == [100000]
+    retrained = results["diagnostics_retrained"][task]  # its router traced as HemiDiff's is, nominal and perturbed
+    assert list(retrained) == ["nominal", "modality_dropped"]
+    assert retrained["nominal"]["provenance"]["training"] == robust["provenance"]["training"]
     diag = results["diagnostics"][task]["nominal"]
     assert diag["expert_names"] == ["rgb", "pointcloud", "semantic", "tactile"]
     for arm in ("left", "right"):
@@ -234,9 +404,11 @@ def test_micro_end_to_end_calibration_and_resume(tmp_path, capsys):
     report = (out / "claims.md").read_text()
     dp = {0: "0% [0, 79]", 1: "100% [21, 100]"}[results["cells"]["diffusion"][task]["successes"]]  # Wilson, n=1
     assert f"| DP (LeRobot diffusion, RGB) | {dp} (n=1) |" in report
-    # rows of the success table, the robustness table and its change from nominal
-    assert sum(line.startswith("| HemiDiff (full) |") for line in report.splitlines()) == 3
-    assert "## Targets" in report
+    # rows of the success table, the robustness table, its change from nominal and the 2 router traces
+    assert sum(line.startswith("| HemiDiff (full) |") for line in report.splitlines()) == 5
+    assert "## Targets" in report and "## Router weights under each perturbation" in report
+    assert f"| {ORACLE} | " in report and "| modality_dropped | `drop_modality` | none: no training saw this kind |" in report
+    assert f"| {commit} | {len(cell_records(results))} | " in report  # provenance: every cell at this commit
     shared = schema.load(out)  # the shared-schema summary beside the ledger
     assert shared["suite"] == "reproduce/micro" and [s["name"] for s in shared["sections"]] == ["success"]
     assert shared["sections"][0]["provenance"]["git_commit"] and (out / "report.md").exists()
@@ -252,6 +424,7 @@ def test_micro_end_to_end_calibration_and_resume(tmp_path, capsys):
     assert run["setting"] == {"difficulty": "easy", "demos": 2, "steps": 2}
     assert run["diffusion"]["n"] == run["diffusion_blind"]["n"] == 1
     assert run["diffusion"]["train_seconds"] is None and run["diffusion_blind"]["train_seconds"] is None
+    assert run["diffusion"]["provenance"]["training"] == results["cells"]["diffusion"][task]["provenance"]["training"]
     assert cal["chosen"][task]["key"] == "easy_2demos_2steps"
     blind_ok = run["diffusion_blind"]["success_rate"] <= 0.3
     assert cal["chosen"][task]["in_target"] is (blind_ok and 0.2 <= run["diffusion"]["success_rate"] <= 0.7)
@@ -268,7 +441,7 @@ def test_micro_end_to_end_calibration_and_resume(tmp_path, capsys):
     assert (
         "hemidiff / LiftTray-v0 done, skipped" in log and "reproduce: hemidiff / LiftTray-v0 / modality_dropped" in log
     )
-    assert log.count("done, skipped") == 9  # 6 nominal cells, the other robustness cell, 2 diagnostics
+    assert log.count("done, skipped") == 14  # 7 nominal cells, the 3 other robustness cells, 2 x 2 router traces
     assert [p.stat().st_mtime for p in trained] == stamps
     rerun = json.loads((out / "ledger.json").read_text())
     assert rerun["cells"] == results["cells"] and rerun["settings"][task]["source"] == "calibration"
@@ -296,6 +469,9 @@ def test_micro_heterogeneous_stage(tmp_path):
                             "feature_concat_paired"]
     for row in hetero.values():
         assert row["n"] == 1 and row["env_modalities"] == ["rgb", "tactile"] and len(row["stage_per_episode"]) == 1
+        assert row["provenance"]["evaluation"]["git_commit"] == row["provenance"]["training"]["git_commit"]
+    assert hetero["hemidiff_fixed"]["provenance"]["training"]["log"].startswith("logs/compose_composed_fixed__")
+    assert hetero["hemidiff_router"]["provenance"]["training"]["log"].startswith("logs/train_hetero_router__")
     # the held-out router trains on other demos that carry the experts' (shared) statistics
     data = work / "data"
     assert json.loads((next(data.glob("hetero_heldout__*")) / "meta" / "stats.json").read_text()) == json.loads(

@@ -6,9 +6,10 @@
     .venv/bin/python -m benchmarks.reproduce --protocol cpu --report-only  # rebuild the reports from the files
     .venv/bin/python -m benchmarks.reproduce --micro --workdir /tmp/w --results /tmp/r   # test-sized run
 
-Every (method, task) cell trains with `lerobot-train --policy.type=...` on the same `hemidiff-demos` dataset and is
-evaluated with `lerobot-eval --env.type=bimanual` on fixed seeds; robustness cells are eval-only reruns of the same
-checkpoint with `--env.perturbations=...`. Resumable: a cell in ledger.json is never redone, a crashed training run
+Every (method, task) cell trains with `lerobot-train --policy.type=...` (a retrained router: `--policy.path=` the
+HemiDiff checkpoint) on the same `hemidiff-demos` dataset and is evaluated with `lerobot-eval --env.type=bimanual`
+on fixed seeds; robustness cells are eval-only reruns of the same checkpoint with `--env.perturbations=...`. Each
+cell records the commit and time of its evaluation and of its checkpoint's training (`records`). Resumable: a cell in ledger.json is never redone, a crashed training run
 resumes from its last checkpoint, and a cell whose CLI run fails is listed at the end while the others go on.
 Writes, under benchmarks/results/reproduce/<protocol>/ after every cell (commit that folder yourself): ledger.json
 (every cell), claims.md (the full report, generated from it), PNG plots, and the shared-schema results.json /
@@ -28,11 +29,11 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from .. import provenance
-from . import budget, cells, heterogeneous, summary
+from . import budget, cells, heterogeneous, records, summary
 from .diagnostics import rollout_diagnostics
 from .methods import METHODS, trained_by
 from .plots import write_plots
-from .report import calibration_markdown, markdown
+from .report import ROUTER_TRACES, calibration_markdown, markdown
 
 STAGES = ("main", "robustness", "heterogeneous", "diagnostics")
 """The runner's tables, in the order their cells are queued."""
@@ -119,7 +120,7 @@ def calibrate(work: Path, protocol: dict, name: str, tasks: list[str], out: Path
                     result = cells.evaluate(
                         work, protocol, method, task, checkpoint, setting["difficulty"], c["eval_episodes"]
                     )
-                    run[method] = {**result, "train_seconds": seconds, "git_commit": invocation.commit}
+                    run[method] = {**result, "train_seconds": seconds}  # with its `provenance` (records.cell)
                     save(f"{task} {key} {method}")
             if in_target(run):
                 cal["chosen"][task] = {"key": key, **setting, "in_target": True}
@@ -146,13 +147,13 @@ def project_budget(
 ) -> None:
     """Probe the rates of every policy the protocol trains on each task (runs under `work`, removed afterwards),
     then write budget.json and budget.md with the projected wall time, serial and spread over `jobs` workers."""
-    before = budget.load()
-    trained = list(dict.fromkeys([*CALIBRATION_METHODS, *(trained_by(m) for m in methods)]))
+    before = records.load()
+    trained = budget.probed(protocol, methods, CALIBRATION_METHODS)
     rates = {task: budget.probe(work, protocol, task, trained) for task in tasks}
     result = {
         "protocol": name,
         "machine": machine(protocol),
-        "load": [before, budget.load()],
+        "load": [before, records.load()],
         "jobs": jobs,
         "threads": int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1)),
         "rates": rates,
@@ -222,6 +223,7 @@ class CellRun:
         # setting; `needs`: ("train", method, task) or ("heterogeneous",), what must be trained before its evaluation
         self.table_order: dict[int, list[str]] = {}  # id(table) -> its cells' keys in table order (any finish order)
         self.train_seconds: dict[tuple[str, str], float | None] = {}
+        self.training_locks: dict[tuple[str, str], threading.Lock] = {}  # one run per checkpoint at a time
         self.failed: list[str] = []  # cells whose run raised; the others go on
         self.hetero_task: str | None = None  # the heterogeneous stage's task, when it is queued
 
@@ -249,9 +251,17 @@ class CellRun:
             self.pending.append((table, keys, task, fn, needs))
 
     def train(self, method: str, task: str) -> Path:
-        checkpoint, seconds = cells.train(self.work, self.protocol, method, task, self.setting_of(task))
+        """The checkpoint `method` is evaluated on for `task`, trained first if needed (after the checkpoint whose
+        router it retrains); a training another worker is running is waited for, not started twice."""
+        key = (trained_by(method), task)
+        if base := METHODS[key[0]].retrains_router_of:
+            self.train(base, task)
+        with self.lock:
+            lock = self.training_locks.setdefault(key, threading.Lock())
+        with lock:
+            checkpoint, seconds = cells.train(self.work, self.protocol, method, task, self.setting_of(task))
         if seconds is not None:
-            self.train_seconds[(trained_by(method), task)] = seconds
+            self.train_seconds[key] = seconds
         return checkpoint
 
     def evaluate(self, method: str, task: str, perturbation: str | None = None) -> dict:
@@ -266,9 +276,9 @@ class CellRun:
         seconds = self.train_seconds.get((trained_by(method), task)) if method == trained_by(method) else None
         return {**result, "train_seconds": seconds, "checkpoint": str(checkpoint.relative_to(self.work))}
 
-    def diagnose(self, task: str, perturbation: str | None) -> dict:
+    def diagnose(self, method: str, task: str, perturbation: str | None) -> dict:
         diag = self.protocol["diagnostics"]
-        return rollout_diagnostics(self.train("hemidiff", task), self.protocol, task, self.settings[task]["difficulty"],
+        return rollout_diagnostics(self.train(method, task), self.protocol, task, self.settings[task]["difficulty"],
                                    diag["seed"], perturbation)
 
     def complete(self, table: dict, keys: list[str], task: str, fn, needs: tuple, ready=None) -> None:
@@ -302,7 +312,8 @@ class CellRun:
         with ThreadPoolExecutor(jobs) as pool:
             list(pool.map(lambda t: cells.demos(self.work, self.protocol, t, self.settings[t]["difficulty"],
                                                 self.settings[t]["demos"]), training_tasks))
-            trained = {n: n[0] == "train" and cells.trained(self.work, n[1], n[2], self.setting_of(n[2]))
+            trained = {n: n[0] == "train" and cells.trained(self.work, self.protocol, n[1], n[2],
+                                                            self.setting_of(n[2]))
                        for n in needed}
             ready = {
                 n: pool.submit(self.train, n[1], n[2]) if n[0] == "train" else
@@ -346,15 +357,15 @@ def queue_heterogeneous(r: CellRun, task: str) -> None:
                ("heterogeneous",))
 
 
-def queue_diagnostics(r: CellRun, tasks: list[str]) -> None:
-    """HemiDiff's router weights over one episode per task (and under the protocol's perturbation on its plot task)."""
-    diag = r.protocol["diagnostics"]
-    for task in tasks:
-        perturbed = diag.get("perturbation") and task == diag["router_plot_task"]
-        cases = [None] + ([diag["perturbation"]] if perturbed else [])
-        for pert in cases:
-            r.cell(r.results["diagnostics"], [task, pert or "nominal"], task, lambda t=task, x=pert: r.diagnose(t, x),
-                   ("train", "hemidiff", task))
+def queue_diagnostics(r: CellRun, methods: list[str], tasks: list[str]) -> None:
+    """The router weights of each of `methods` traced in `ROUTER_TRACES` (HemiDiff, its retrained router) over one
+    episode per task, nominal and, on the robustness tasks, under each robustness perturbation."""
+    rob = r.protocol["robustness"]
+    for method in (m for m in ROUTER_TRACES if m in methods):
+        for task in tasks:
+            for pert in [None, *(rob["perturbations"] if task in rob["tasks"] else [])]:
+                r.cell(r.results.setdefault(ROUTER_TRACES[method], {}), [task, pert or "nominal"], task,
+                       lambda m=method, t=task, x=pert: r.diagnose(m, t, x), ("train", trained_by(method), task))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -384,8 +395,8 @@ def main(argv: list[str] | None = None) -> None:
     hetero = protocol.get("heterogeneous")
     if hetero and hetero["task"] in tasks and "hemidiff" in methods and "heterogeneous" in args.stages:
         queue_heterogeneous(r, hetero["task"])
-    if "hemidiff" in methods and "diagnostics" in args.stages:
-        queue_diagnostics(r, tasks)
+    if "diagnostics" in args.stages:
+        queue_diagnostics(r, methods, tasks)
     r.run_pending(args.jobs)
     r.save("report regenerated")
     if r.failed:

@@ -3,19 +3,20 @@
 Probes, per policy the protocol trains: a few scripted demos, a short `lerobot-train` run (seconds per update from
 its log, start-up from the rest of its wall time) and a short `lerobot-eval` of that untrained checkpoint (seconds
 per episode from `eval_info.json`; an untrained policy runs every episode to the step limit, so this is the upper
-bound). The projection multiplies those rates by the protocol's counts: calibration grid, trainings, evaluations,
-robustness reruns.
+bound). The projection multiplies those rates by the protocol's counts: calibration grid, trainings, router
+retrainings, evaluations, robustness reruns, heterogeneous data, diagnostics. A method built on another's policy
+(`methods.built_on`: a single expert, an ablation, a retrained router) is projected at that method's rates.
 """
 
 from __future__ import annotations
 
-import os
 import re
 import time
 from pathlib import Path
 
 from . import cells, heterogeneous
-from .methods import trained_by
+from .methods import METHODS, built_on, trained_by
+from .report import ROUTER_TRACES
 
 PROBE_DEMOS = 3
 PROBE_STEPS = 20
@@ -30,6 +31,13 @@ def training_rate(log: Path, wall: float, steps: int) -> dict:
         raise RuntimeError(f"no 'updt_s:... data_s:...' line in {log}; cannot measure seconds per step")
     step = sum(map(float, windows[-1]))
     return {"step_s": round(step, 4), "startup_s": round(max(0.0, wall - steps * step), 1)}
+
+
+def probed(protocol: dict, methods: list[str], calibration_methods: list[str]) -> list[str]:
+    """The policies whose rates `project` needs: the calibration's, those `methods` are built on, and Feature Concat
+    for the heterogeneous stage (it trains one on the paired demos)."""
+    heterogeneous = ["feature_concat"] if protocol.get("heterogeneous") and "hemidiff" in methods else []
+    return list(dict.fromkeys([*calibration_methods, *(built_on(m) for m in methods), *heterogeneous]))
 
 
 def probe(work: Path, protocol: dict, task: str, trained: list[str]) -> dict:
@@ -54,12 +62,12 @@ def probe(work: Path, protocol: dict, task: str, trained: list[str]) -> dict:
 
 
 def _train_s(rates: dict, method: str, steps: int) -> float:
-    r = rates["train"][trained_by(method)]
+    r = rates["train"][built_on(method)]
     return r["startup_s"] + steps * r["step_s"]
 
 
 def _eval_s(rates: dict, method: str, episodes: int) -> float:
-    r = rates["eval"][trained_by(method)]
+    r = rates["eval"][built_on(method)]
     return r["startup_s"] + episodes * r["episode_s"]
 
 
@@ -80,9 +88,14 @@ def project(protocol: dict, rates: dict[str, dict], methods: list[str], calibrat
                            for s, m in cal),
         })
         steps = max(s["steps"] for s in grid)
-        trainings = sorted({trained_by(m) for m in methods} - calibrated)
+        retrained = sorted({trained_by(m) for m in methods if METHODS[trained_by(m)].retrains_router_of})
+        trainings = sorted({trained_by(m) for m in methods} - calibrated - set(retrained))
         rows.append({"stage": f"{task}: trainings {trainings} at {steps} steps", "count": len(trainings),
                      "seconds": sum(_train_s(r, m, steps) for m in trainings)})
+        if retrained:  # at the full training's rate: an upper bound (the frozen experts take no backward pass)
+            router_steps = protocol["router_retraining"]["steps"]
+            rows.append({"stage": f"{task}: router retrainings {retrained} at {router_steps} steps",
+                         "count": len(retrained), "seconds": sum(_train_s(r, m, router_steps) for m in retrained)})
         rows.append({"stage": f"{task}: nominal evaluations, {episodes} episodes", "count": len(methods),
                      "seconds": sum(_eval_s(r, m, episodes) for m in methods)})
     rob = protocol["robustness"]
@@ -103,6 +116,13 @@ def project(protocol: dict, rates: dict[str, dict], methods: list[str], calibrat
             + _train_s(r, "feature_concat", steps) + len(heterogeneous.ROUTED) * _train_s(r, "hemidiff", h["router_steps"])
             + evaluations * _eval_s(r, "hemidiff", episodes),
         })
+    traced = [m for m in ROUTER_TRACES if m in methods]
+    if traced:  # in-process rollouts: one episode per task and case, no start-up
+        cases = {t: 1 + (len(rob["perturbations"]) if t in rob["tasks"] else 0) for t in rates}
+        rows.append({"stage": f"diagnostics: one episode per task and case of {traced}",
+                     "count": len(traced) * sum(cases.values()),
+                     "seconds": sum(n * rates[t]["eval"][built_on(m)]["episode_s"] for t, n in cases.items()
+                                    for m in traced)})
     return [{**row, "seconds": round(row["seconds"])} for row in rows]
 
 
@@ -136,7 +156,3 @@ def markdown(budget: dict) -> str:
             e = r["eval"][m]
             out.append(f"| {task} | {m} | {t['step_s']} | {t['startup_s']} | {e['episode_s']} | {e['startup_s']} |")
     return "\n".join(out) + "\n"
-
-
-def load() -> list[float]:
-    return [round(x, 2) for x in os.getloadavg()]

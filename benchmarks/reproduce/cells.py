@@ -9,7 +9,7 @@ import sys
 import time
 from pathlib import Path
 
-from . import launch
+from . import launch, records
 from .methods import METHODS, eval_flags, modalities_of, trained_by
 from .stats import summarize
 
@@ -146,35 +146,53 @@ def final_checkpoint(out: Path, steps: int) -> Path:
     return out / "checkpoints" / f"{steps:06d}" / "pretrained_model"
 
 
-def trained(work: Path, method_name: str, task: str, setting: dict) -> bool:
+def training_steps(protocol: dict, method_name: str, setting: dict) -> int:
+    """Steps of the training that makes method `method_name`'s checkpoint: the setting's, or the protocol's
+    `router_retraining.steps` for a row that retrains another checkpoint's router."""
+    method = METHODS[trained_by(method_name)]
+    return protocol["router_retraining"]["steps"] if method.retrains_router_of else setting["steps"]
+
+
+def trained(work: Path, protocol: dict, method_name: str, task: str, setting: dict) -> bool:
     """Whether `train` would return at once (that training has finished)."""
-    path = final_checkpoint(train_dir(work, method_name, task, setting), setting["steps"])
+    steps = training_steps(protocol, method_name, setting)
+    path = final_checkpoint(train_dir(work, method_name, task, setting), steps)
     return (path / "model.safetensors").exists()
 
 
 def train(work: Path, protocol: dict, method_name: str, task: str, setting: dict) -> tuple[Path, float | None]:
     """Train the checkpoint method `method_name` is evaluated on for `task`, resuming a crashed run; its final
-    checkpoint and the seconds spent now (None: trained earlier, e.g. by the calibration or another row)."""
+    checkpoint and the seconds spent now (None: trained earlier, e.g. by the calibration or another row). A row
+    that retrains a router starts from its base method's checkpoint (trained first if needed), on the same demos,
+    with the protocol's `router_retraining` corruptions."""
     method_name = trained_by(method_name)
-    steps, difficulty, n = setting["steps"], setting["difficulty"], setting["demos"]
-    data = demos(work, protocol, task, difficulty, n)
-    out = train_dir(work, method_name, task, setting)
-    flags = [*policy_flags(protocol, method_name, steps), f"--dataset.episodes=[{','.join(map(str, range(n)))}]"]
-    return lerobot_train(work, protocol, out, steps, flags, data)
+    n, steps = setting["demos"], training_steps(protocol, method_name, setting)
+    data = demos(work, protocol, task, setting["difficulty"], n)
+    base = METHODS[method_name].retrains_router_of
+    if base:
+        r = protocol["router_retraining"]
+        flags = [f"--policy.path={train(work, protocol, base, task, setting)[0]}", "--policy.train_router_only=true",
+                 f"--policy.router_corruptions={json.dumps(r['corruptions'])}",
+                 *training_fields(protocol, METHODS[base].policy_type)]
+    else:
+        flags = policy_flags(protocol, method_name, steps)
+    flags.append(f"--dataset.episodes=[{','.join(map(str, range(n)))}]")
+    return lerobot_train(work, protocol, train_dir(work, method_name, task, setting), steps, flags, data)
 
 
 def lerobot_train(
     work: Path, protocol: dict, out: Path, steps: int, flags: list[str], data: Path
 ) -> tuple[Path, float | None]:
     """One lerobot-train run of `steps` steps on the dataset at `data` with `flags` (a `--config_path`, `--policy.*`,
-    `--dataset.*`), in `out`, resuming a crashed run; its final checkpoint and the seconds spent now (None: done
-    earlier)."""
+    `--dataset.*`), in `out`, resuming a crashed run; its final checkpoint (with the run's record,
+    `records.write_training`) and the seconds spent now (None: done earlier)."""
     t = protocol["train"]
     final = final_checkpoint(out, steps)
     if (final / "model.safetensors").exists():
         return final, None
     last = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
-    if last.exists():
+    resumed = last.exists()
+    if resumed:
         cmd = [*LEROBOT_TRAIN, f"--config_path={last}", "--resume=true"]
     else:
         shutil.rmtree(out, ignore_errors=True)
@@ -189,7 +207,10 @@ def lerobot_train(
             f"--log_freq={min(100, max(1, steps // 2))}",
             f"--output_dir={out}",
         ]
-    return final, round(run(cmd, work / "logs" / f"train_{out.name}.log"), 1)
+    span, log = records.Span(), work / "logs" / f"train_{out.name}.log"
+    seconds = round(run(cmd, log), 1)
+    records.write_training(final, span.finish(log=str(log.relative_to(work)), resumed=resumed))
+    return final, seconds
 
 
 def training_fields(protocol: dict, policy_type: str) -> list[str]:
@@ -269,6 +290,7 @@ def run_eval(
         cmd.append(f"--env.render_size=[{','.join(map(str, e['render_size']))}]")
     if settings:
         cmd.append(f"--env.perturbations={json.dumps(settings)}")
+    span = records.Span()
     seconds = run(cmd, work / "logs" / f"eval_{out.name}.log")
     info = json.loads((out / "eval_info.json").read_text())
     metrics = [task_info["metrics"] for task_info in info["per_task"]]
@@ -283,6 +305,7 @@ def run_eval(
         "eval_seconds": round(seconds, 1),
         "episode_seconds": round(info["overall"]["eval_ep_s"], 2),
         "env_modalities": observed,
+        "provenance": records.cell(checkpoint, span),
     }
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from . import records
 from .cells import difficulty_arg
 
 
@@ -35,8 +36,10 @@ def rollout_diagnostics(
     checkpoint: Path, protocol: dict, task: str, difficulty: str, seed: int, perturbation: str | None = None
 ) -> dict:
     """One episode of `task` (env and torch seeded with `seed`) with a HemiDiff checkpoint: router weights per arm
-    and the experts' pairwise agreement, per chunk and averaged over the episode (`router_trace.trace`)."""
+    and the experts' pairwise agreement, per chunk and averaged over the episode (`router_trace.trace`), with the
+    rollout's and the checkpoint's provenance (`records.cell`)."""
     from lerobot_hemidiff.workflows import router_trace
 
+    span = records.Span()
     episode = router_trace.trace(env_config(protocol, task, difficulty, perturbation), checkpoint, seed)
-    return {"task": task, "perturbation": perturbation, **episode}
+    return {"task": task, "perturbation": perturbation, **episode, "provenance": records.cell(checkpoint, span)}

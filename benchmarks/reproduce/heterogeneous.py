@@ -21,7 +21,7 @@ from lerobot.datasets.utils import STATS_PATH
 
 from lerobot_hemidiff.workflows.compose import UNSHARED_STATS_PATH
 
-from . import cells
+from . import cells, records
 from .diagnostics import rollout_diagnostics
 
 ROWS = {
@@ -84,9 +84,10 @@ def checkpoints(
     def compose(name: str, *router: str) -> Path:
         out = work / "train" / f"hetero_{name}__{tag}_{steps}steps"
         if not (out / "model.safetensors").exists():
+            span, log = records.Span(), work / "logs" / f"compose_{name}__{tag}.log"
             cells.run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--expert", f"rgb={rgb}", "--expert",
-                       f"tactile={tactile}", "--reference-dataset", paired_data, *router, "--out", out],
-                      work / "logs" / f"compose_{name}__{tag}.log")
+                       f"tactile={tactile}", "--reference-dataset", paired_data, *router, "--out", out], log)
+            records.write_training(out, span.finish(log=str(log.relative_to(work))))
         return out
 
     with ThreadPoolExecutor(jobs) as pool:  # the longest (Feature Concat) first, the router beside it

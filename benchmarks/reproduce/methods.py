@@ -6,6 +6,9 @@ of a HemiDiff checkpoint is trained by its own denoising loss only (the router's
 `HemiDiffPolicy.compute_losses`), so the checkpoint holds the single experts, and the router and the coordination
 energy act at sampling time. Disabling the other experts, fixing uniform weights or setting lambda to 0 at
 evaluation gives those rows on the same experts, and their comparison with HemiDiff is paired by construction.
+A third kind retrains only the router of another method's checkpoint (`retrains_router_of`): "HemiDiff, router
+retrained on corrupted observations" keeps the HemiDiff checkpoint's experts and fits its router again with the
+protocol's `router_retraining` corruptions.
 """
 
 from __future__ import annotations
@@ -38,6 +41,10 @@ class Method:
     JSON list, as lerobot-eval reads list overrides of a `--policy.path`)."""
     environment_state: bool = False
     """The policy reads `observation.environment_state` (a copy of the robot state): LeRobot diffusion on the state."""
+    retrains_router_of: str | None = None
+    """Name of the method whose checkpoint this row's training starts from, experts frozen, training only the router
+    (`--policy.train_router_only=true`) on observations corrupted by the protocol's `router_retraining.corruptions`
+    (None: not such a row)."""
 
 
 def _single_expert(m: str) -> Method:
@@ -60,6 +67,8 @@ METHODS: dict[str, Method] = {
         "Feature Concat", "hemidiff", ("--policy.modalities={modalities}", "--policy.feature_concat=true")
     ),
     "hemidiff": Method("HemiDiff (full)", "hemidiff", ("--policy.modalities={modalities}",)),
+    "hemidiff_robust": Method("HemiDiff, router retrained on corrupted observations", "hemidiff",
+                              retrains_router_of="hemidiff"),
     "no_router": Method(
         "w/o asymmetric router (uniform weights)", "hemidiff", evaluates="hemidiff",
         eval_flags=("--policy.router_mode=uniform",),
@@ -76,9 +85,38 @@ SINGLE_EXPERTS = tuple(f"expert_{m}" for m in SENSORS)
 """The single-modality rows the 'best single expert' target compares with."""
 
 
+SAME_KIND_CORRUPTIONS = {
+    "occlusion_patch": ("rgb_coarse_dropout",),
+    "lighting": ("rgb_gamma",),
+    "viewpoint_shift": ("rgb_affine",),
+    "tactile_failure": ("tactile_dead_pad",),
+    "drop_modality": (),
+    "push": (),
+}
+"""Env perturbation kind (a key of `--env.perturbations`) -> the router corruptions
+(`lerobot_hemidiff.corruptions.CORRUPTIONS`) of the same kind: what a router retrained on them has seen something
+like (docs/robustness.md compares each pair). A perturbation with none is one no training saw."""
+
+
 def trained_by(name: str) -> str:
     """The method whose training produces the checkpoint `name` is evaluated on."""
     return METHODS[name].evaluates or name
+
+
+def built_on(name: str) -> str:
+    """The method whose trained policy `name` runs: the checkpoint it evaluates, or the one whose router it retrains
+    (same architecture, so the budget projects it at that method's probed rates)."""
+    return METHODS[name].retrains_router_of or trained_by(name)
+
+
+def same_kind_corruptions(perturbation: dict, corruptions: list[str]) -> list[str]:
+    """Those of `corruptions` of the same kind as one of the env perturbations in `perturbation` (a protocol's
+    `--env.perturbations` dict), per `SAME_KIND_CORRUPTIONS`."""
+    unknown = sorted(set(perturbation) - set(SAME_KIND_CORRUPTIONS))
+    if unknown:
+        raise ValueError(f"perturbation kinds {unknown} are not in methods.SAME_KIND_CORRUPTIONS "
+                         f"({sorted(SAME_KIND_CORRUPTIONS)}): add which router corruptions are of their kind")
+    return [c for c in corruptions if any(c in SAME_KIND_CORRUPTIONS[kind] for kind in perturbation)]
 
 
 def modalities_of(name: str, sensors: tuple[str, ...]) -> tuple[str, ...]:

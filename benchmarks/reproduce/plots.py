@@ -1,10 +1,12 @@
-"""PNG plots generated from the results JSON: success with intervals, robustness, router weights over an episode."""
+"""PNG plots generated from the results JSON: success with intervals, robustness (with the oracle router), router weights
+over an episode."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from .methods import METHODS
+from .methods import METHODS, SINGLE_EXPERTS
+from .report import ORACLE, oracle
 
 
 def _bars(ax, groups: list[str], series: dict[str, list[dict | None]]) -> None:
@@ -27,7 +29,8 @@ def _bars(ax, groups: list[str], series: dict[str, list[dict | None]]) -> None:
 
 
 def write_plots(results: dict, out: Path) -> None:
-    """success.png, robustness.png and (when diagnostics ran) router_weights.png in `out`."""
+    """success.png, robustness.png and (when diagnostics ran) router_weights.png in `out`: the router plot task's
+    traces nominal and under the protocol's `diagnostics.perturbation`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -51,14 +54,17 @@ def write_plots(results: dict, out: Path) -> None:
             nominal = results["cells"].get(m, {}).get(task)
             by_pert = results.get("robustness", {}).get(m, {}).get(task, {})
             series[METHODS[m].label] = [nominal, *(by_pert.get(x) for x in perts[1:])]
+        if any(m in SINGLE_EXPERTS for m in rob["methods"]):
+            series[ORACLE] = [oracle(results, task, x) for x in (None, *perts[1:])]
         _bars(ax, perts, series)
         ax.set_title(f"robustness on {task}")
     fig.tight_layout()
     fig.savefig(out / "robustness.png", dpi=120)
     plt.close(fig)
 
-    cases = results.get("diagnostics", {}).get(results["protocol_settings"]["diagnostics"]["router_plot_task"], {})
-    cases = {k: v for k, v in cases.items() if v["chunks"]}
+    diag = results["protocol_settings"]["diagnostics"]
+    cases = results.get("diagnostics", {}).get(diag["router_plot_task"], {})
+    cases = {k: v for k, v in cases.items() if v["chunks"] and k in ("nominal", diag.get("perturbation"))}
     if cases:
         from lerobot_hemidiff.workflows import router_trace
 
