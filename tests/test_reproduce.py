@@ -22,6 +22,22 @@ from benchmarks.reproduce.report import (ORACLE, cell_records, failed_modality_p
 from benchmarks.reproduce.stats import mcnemar_exact, summarize, wilson
 
 
+def test_a_cli_run_is_forked_with_the_callers_directory_and_reports_its_exit_status(tmp_path, monkeypatch):
+    """`cells.run` runs `python -m <module>` forked from the pre-imported server: in the caller's working directory
+    (a relative path resolves there), output in the log, a failure raised with the log's tail."""
+    monkeypatch.chdir(tmp_path)
+    Path("good.json").write_text('{"b": 1, "a": [2]}')
+    Path("bad.json").write_text("{not json")
+    log = tmp_path / "logs" / "good.log"
+    assert cells.run([sys.executable, "-m", "json.tool", "--sort-keys", "good.json"], log) > 0
+    assert log.read_text().splitlines()[0].startswith(f"$ {sys.executable} -m json.tool")
+    assert json.loads(log.read_text().split("\n", 1)[1]) == {"a": [2], "b": 1}
+    with pytest.raises(RuntimeError, match=r"json.tool failed \(1\); see .*bad.log:\n(.|\n)*Expecting property name"):
+        cells.run([sys.executable, "-m", "json.tool", "bad.json"], tmp_path / "logs" / "bad.log")
+    with pytest.raises(ValueError, match="the runner's CLIs run as"):
+        cells.run(["lerobot-train", "--help"], log)
+
+
 def test_wilson_interval():
     low, high = wilson(5, 10)
     assert low == pytest.approx(0.2366, abs=1e-4) and high == pytest.approx(0.7634, abs=1e-4)
