@@ -76,7 +76,7 @@ class Run:
     command: str
     load_before: list[float]
     started: float = field(default_factory=time.monotonic)
-    started_at: str = field(default_factory=lambda: time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+    started_at: str = field(default_factory=lambda: now())
     commit: str = field(default_factory=git_commit)
     dirty: bool | None = field(default_factory=git_dirty)
 
@@ -86,14 +86,20 @@ class Run:
             "command": self.command, "git_commit": self.commit, "git_dirty": self.dirty,
             "started_at": self.started_at, "wall_s": round(time.monotonic() - self.started, 1),
             "packages": package_versions(), "cpu": cpu(),
-            "load_average_before": self.load_before, "load_average_after": _load(), **extra,
+            "load_average_before": self.load_before, "load_average_after": load_average(), **extra,
         }
 
 
 def start(suite: str, argv: list[str], module: str | None = None) -> Run:
     """A run of `benchmarks/<module>.py` (default: named as its suite) with command-line arguments `argv`."""
-    return Run(command_line(module or suite, argv), _load())
+    return Run(command_line(module or suite, argv), load_average())
 
 
-def _load() -> list[float]:
+def load_average() -> list[float]:
+    """The machine's 1-, 5- and 15-minute load averages."""
     return [round(x, 2) for x in os.getloadavg()]
+
+
+def now() -> str:
+    """The local time as the results record it (ISO 8601 with the UTC offset)."""
+    return time.strftime("%Y-%m-%dT%H:%M:%S%z")

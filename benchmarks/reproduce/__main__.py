@@ -147,13 +147,13 @@ def project_budget(
 ) -> None:
     """Probe the rates of every policy the protocol trains on each task (runs under `work`, removed afterwards),
     then write budget.json and budget.md with the projected wall time, serial and spread over `jobs` workers."""
-    before = records.load()
+    before = provenance.load_average()
     trained = budget.probed(protocol, methods, CALIBRATION_METHODS)
     rates = {task: budget.probe(work, protocol, task, trained) for task in tasks}
     result = {
         "protocol": name,
         "machine": machine(protocol),
-        "load": [before, records.load()],
+        "load": [before, provenance.load_average()],
         "jobs": jobs,
         "threads": int(os.environ.get("OMP_NUM_THREADS", os.cpu_count() or 1)),
         "rates": rates,

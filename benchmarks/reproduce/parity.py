@@ -21,13 +21,12 @@ import argparse
 import json
 import os
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 from .. import provenance
-from . import cells
+from . import cells, records
 from .stats import mcnemar_exact, summarize
 
 
@@ -119,10 +118,10 @@ def train_flags(protocol: dict, variant: Variant, seed: int, demos: int) -> list
     return [*flags, *own, f"--seed={seed}", f"--dataset.episodes=[{','.join(map(str, range(demos)))}]"]
 
 
-def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict, commit: str) -> dict:
+def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict) -> dict:
     """Train (resuming) and evaluate one (variant, seed); its per-episode outcomes, times and provenance."""
     variant = VARIANTS[name]
-    started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+    span = records.Span()
     data = cells.demos(work, protocol, task, s["difficulty"], s["demos"])
     out = work / "parity" / f"{name}__seed{seed}__{task}__{s['difficulty']}_{s['demos']}demos_{s['steps']}steps"
     checkpoint, seconds = cells.lerobot_train(
@@ -133,9 +132,7 @@ def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dic
         label=f"parity_{name}_seed{seed}", flags=list(variant.eval_flags),
         modalities=("rgb",) if variant.policy_type == "diffusion" else tuple(protocol["sensors"]["modalities"]),
     )
-    return {**result, "train_seconds": seconds, "setting": s, "task": task, "git_commit": commit,
-            "started_at": started, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "load_average": [round(x, 2) for x in os.getloadavg()]}
+    return {**result, "train_seconds": seconds, "setting": s, "task": task, **span.finish()}
 
 
 def markdown(ledger: dict) -> str:
@@ -232,7 +229,7 @@ def main(argv: list[str] | None = None) -> None:
 
     def complete(v: str, seed: int) -> None:
         try:
-            result = run_cell(work, protocol, v, seed, task, s, run.commit)
+            result = run_cell(work, protocol, v, seed, task, s)
         except RuntimeError as err:
             print(f"parity: {v} seed {seed} FAILED: {err}", flush=True)
             return

@@ -9,7 +9,6 @@ invocation keeps the commit and time it was trained at.
 from __future__ import annotations
 
 import json
-import os
 import time
 from pathlib import Path
 
@@ -22,27 +21,18 @@ CODE = {"git_commit": provenance.git_commit(), "git_dirty": provenance.git_dirty
 imported the project when the runner started)."""
 
 
-def _now() -> str:
-    return time.strftime("%Y-%m-%dT%H:%M:%S%z")
-
-
-def load() -> list[float]:
-    """The machine's 1-, 5- and 15-minute load averages."""
-    return [round(x, 2) for x in os.getloadavg()]
-
-
 class Span:
     """One run: the clock and load average when it starts (`Span()`), its record when it ends (`finish`)."""
 
     def __init__(self) -> None:
-        self.started_at, self.started, self.load_before = _now(), time.monotonic(), load()
+        self.started_at, self.started, self.load_before = provenance.now(), time.monotonic(), provenance.load_average()
 
     def finish(self, **extra) -> dict:
         """{git_commit, git_dirty, started_at, finished_at, seconds, load_average_before/after} plus `extra`."""
         return {
-            **CODE, "started_at": self.started_at, "finished_at": _now(),
+            **CODE, "started_at": self.started_at, "finished_at": provenance.now(),
             "seconds": round(time.monotonic() - self.started, 1),
-            "load_average_before": self.load_before, "load_average_after": load(), **extra,
+            "load_average_before": self.load_before, "load_average_after": provenance.load_average(), **extra,
         }
 
 
