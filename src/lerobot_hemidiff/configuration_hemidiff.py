@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass, field
 
-from gym_bimanual.constants import ARM_CHAINS, ARM_DIMS, ARM_JOINT_DIMS
+from gym_bimanual.constants import ARM_DIMS, ARM_JOINT_DIMS
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
@@ -53,7 +53,10 @@ class ExpertSpec:
     pretrained_backbone_weights: str | None = None
     # (rgb) Replace BatchNorm by GroupNorm in the backbone (Diffusion Policy's choice when training from scratch).
     use_group_norm: bool = True
-    # (rgb) (H, W) crop: random in training, centre at evaluation; None = no crop.
+    # (rgb) (H, W) every camera image is resized to inside the policy, before the crop (as LeRobot diffusion's
+    # `resize_shape`), e.g. [96, 128] to train on ALOHA's 480x640 cameras on a CPU; None = the dataset's size.
+    resize_shape: tuple[int, int] | None = None
+    # (rgb) (H, W) crop of the (resized) image: random in training, centre at evaluation; None = no crop.
     crop_shape: tuple[int, int] | None = None
     # (rgb) Whether the training crop is random (evaluation always uses a centre crop).
     crop_is_random: bool = True
@@ -90,6 +93,8 @@ class ExpertSpec:
             ("feature_dim", self.feature_dim >= 1, "an integer >= 1"),
             ("vision_backbone", self.vision_backbone in RGB_BACKBONES, f"one of {RGB_BACKBONES}"),
             ("spatial_softmax_num_keypoints", self.spatial_softmax_num_keypoints >= 1, "an integer >= 1"),
+            ("resize_shape", self.resize_shape is None or (len(self.resize_shape) == 2 and min(self.resize_shape) >= 1),
+             "null or [H, W] with H, W >= 1"),
             ("crop_shape", self.crop_shape is None or (len(self.crop_shape) == 2 and min(self.crop_shape) >= 1),
              "null or [H, W] with H, W >= 1"),
             ("point_hidden_dims", len(self.point_hidden_dims) >= 1 and min(self.point_hidden_dims) >= 1,
@@ -201,13 +206,14 @@ class HemiDiffConfig(PreTrainedConfig):
     # Guide only the last k (least noisy) reverse steps; None = every step (the paper). The energy is defined on
     # clean actions: at the noisy early steps its gradient pushes the whole chunk by the energy of noise.
     coordination_last_k_steps: int | None = 10
-    # MJCF or URDF of the robot for forward kinematics; None = the packaged gym_bimanual ALOHA description. Its text
-    # is stored in the checkpoint, so a trained policy carries its kinematics.
+    # Robot for forward kinematics: a packaged robot's name, `gym_bimanual` (this suite's arms) or `gym_aloha`
+    # (gym-aloha's vx300s, LeRobot's ALOHA sim), or an MJCF/URDF path; None = gym_bimanual. Its text is stored in the
+    # checkpoint, so a trained policy carries its kinematics.
     robot_description: str | None = None
-    # Left arm's base body/link and TCP site/body/link in the robot description.
-    left_arm_chain: tuple[str, str] = ARM_CHAINS["left"]
-    # Right arm's base body/link and TCP site/body/link in the robot description.
-    right_arm_chain: tuple[str, str] = ARM_CHAINS["right"]
+    # Left arm's base body/link and TCP site/body/link in the robot description; None = the packaged robot's.
+    left_arm_chain: tuple[str, str] | None = None
+    # Right arm's base body/link and TCP site/body/link in the robot description; None = the packaged robot's.
+    right_arm_chain: tuple[str, str] | None = None
     # Action dims of the left arm's joints in chain order (grippers stay outside FK).
     left_arm_joint_dims: list[int] = field(default_factory=lambda: list(ARM_JOINT_DIMS["left"]))
     # Action dims of the right arm's joints in chain order.
@@ -285,8 +291,15 @@ class HemiDiffConfig(PreTrainedConfig):
             raise
 
     def _validate_values(self) -> None:
-        """Raise a ValueError naming the first field whose value is out of its allowed set or range."""
+        """Raise a ValueError naming the first field whose value is out of its allowed set or range; fill in the
+        packaged robot's arm chains where none are given."""
         check_rules(self, self._value_rules())
+        if self.left_arm_chain is None or self.right_arm_chain is None:
+            from .coordination.kinematics import robot_chains  # here: coordination imports this module
+
+            chains = robot_chains(self.robot_description)  # a description that is not a packaged robot raises
+            self.left_arm_chain = self.left_arm_chain or chains["left"]
+            self.right_arm_chain = self.right_arm_chain or chains["right"]
         if self.noise_scheduler_type == "DPMSolver" and self.clip_sample and self.clip_sample_range != 1.0:
             raise ValueError(
                 "`noise_scheduler_type=DPMSolver` clips the sample to [-1, 1] only: `clip_sample_range` must be 1.0 "

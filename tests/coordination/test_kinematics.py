@@ -104,10 +104,25 @@ def test_cartesian_robot_fk_composes_base_poses(cartesian_kinematics):
     torch.testing.assert_close(T_right, pose(yaw @ yaw, torch.tensor([0.5, 0.1, 0.4])), atol=1e-6, rtol=0)
 
 
+KINEMATIC_ARRAYS = ("body_parentid", "body_pos", "body_quat", "jnt_type", "jnt_bodyid", "jnt_pos", "jnt_axis",
+                    "jnt_range", "site_bodyid", "site_pos", "site_quat")
+"""The compiled model's arrays that define the kinematic tree (MuJoCo versions write the same tree as other text)."""
+
+
+def same_kinematics(text_a: str, text_b: str) -> bool:
+    """Whether two MJCF texts compile to the same bodies, joints and sites."""
+    a, b = (mujoco.MjModel.from_xml_string(text) for text in (text_a, text_b))
+    if [a.body(i).name for i in range(a.nbody)] != [b.body(i).name for i in range(b.nbody)]:
+        return False
+    return all(getattr(a, key).shape == getattr(b, key).shape and np.allclose(getattr(a, key), getattr(b, key), atol=1e-9)
+               for key in KINEMATIC_ARRAYS)
+
+
 def test_packaged_description_is_the_envs_robot_mjcf():
     packaged = DEFAULT_ROBOT_DESCRIPTION.read_text()
-    assert packaged == kinematic_mjcf(robot.robot_mjcf()), (
-        "coordination/assets/bimanual_robot.xml is out of date; regenerate it with\n"
+    assert same_kinematics(packaged, kinematic_mjcf(robot.robot_mjcf())), (
+        "coordination/assets/bimanual_robot.xml is out of date; regenerate it with the oldest supported MuJoCo (its "
+        "text must compile on every MuJoCo in pyproject.toml's range):\n"
         "python -c \"import gym_bimanual.robot as r; from lerobot_hemidiff.coordination import kinematic_mjcf, "
         "DEFAULT_ROBOT_DESCRIPTION as p; p.write_text(kinematic_mjcf(r.robot_mjcf()))\""
     )

@@ -169,3 +169,17 @@ def test_pretrained_torchvision_weights_name_goes_through_torchvision(saved_resn
                          use_group_norm=False)
     assert requested_urls == [torchvision.models.ResNet18_Weights.IMAGENET1K_V1.url]
     _assert_backbone_matches(encoder, model)
+
+
+def test_resize_shape_resizes_before_the_crop_as_lerobot_diffusion():
+    big = torch.rand(2, 1, 3, 128, 160)
+    encoder = RgbEncoder((3, 128, 160), num_cameras=1, resize_shape=(64, 80), crop_shape=CROP_SHAPE).eval()
+    small = RgbEncoder(IMAGE_SHAPE, num_cameras=1, crop_shape=CROP_SHAPE).eval()
+    small.load_state_dict(encoder.state_dict())
+    resized = torchvision.transforms.Resize((64, 80))(big[:, 0]).unsqueeze(1)
+    torch.testing.assert_close(encoder(big), small(resized))
+    assert encoder.camera_encoders[0].pool._in_h * encoder.camera_encoders[0].pool._in_w == 2 * 3
+    with pytest.raises(ValueError, match=re.escape("crop_shape must be (H, W) within the resized image (64, 80)")):
+        RgbEncoder((3, 128, 160), num_cameras=1, resize_shape=(64, 80), crop_shape=(100, 100))
+    with pytest.raises(ValueError, match=re.escape("resize_shape must be (H, W) with H, W >= 1, got (0, 80)")):
+        RgbEncoder((3, 128, 160), num_cameras=1, resize_shape=(0, 80))

@@ -278,3 +278,15 @@ def test_full_suite_observation_matches_its_space():
     assert set(obs["pixels"]) == {"top", "left_wrist", "right_wrist"}
     suite.close()
     suite.close()
+
+
+def test_legacy_tactile_pressure_converts_back_to_penetration_depth():
+    from gym_bimanual.sensors.tactile import LEGACY_MAX_DEPTH, depth_from_legacy_pressure
+
+    depth = np.array([0.0, 1e-4, 5e-4, 2e-3, 0.02])
+    signed = -depth  # MuJoCo's signed distance: negative inside the touching geom
+    pressure = signed / (LEGACY_MAX_DEPTH - signed)  # MuJoCo < 3.9's tactile reading
+    np.testing.assert_allclose(depth_from_legacy_pressure(pressure), depth, rtol=1e-12, atol=1e-15)
+    assert not np.signbit(depth_from_legacy_pressure(np.zeros(3))).any()  # free space reads +0
+    two_geoms = pressure[2] + pressure[3]  # two geoms reaching one taxel: their pressures add up
+    assert depth_from_legacy_pressure(np.array([two_geoms]))[0] >= depth[3]

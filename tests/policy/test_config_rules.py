@@ -46,6 +46,8 @@ EXPERT_RULES = [
     ("feature_dim", 0, 1),
     ("vision_backbone", "vit_b_16", "resnet152"),
     ("spatial_softmax_num_keypoints", 0, 1),
+    ("resize_shape", (96,), (1, 1)),
+    ("resize_shape", (0, 128), None),
     ("crop_shape", (64,), (1, 1)),
     ("crop_shape", (0, 32), None),
     ("point_hidden_dims", (), (1,)),

@@ -102,7 +102,8 @@ def test_loading_on_another_robot_description_raises(meta, tmp_path):
     policy.save_pretrained(tmp_path / "ckpt")
     other = tmp_path / "other_robot.xml"
     text = DEFAULT_ROBOT_DESCRIPTION.read_text()
-    other.write_text(text.replace('<body name="left/arm_mount">', '<body name="left/arm_mount" pos="0 0 0.01">', 1))
+    mount = '<body name="left/arm_mount" pos="-0.469 0 0'
+    other.write_text(text.replace(f'{mount}">', f'{mount}.01">', 1))
     assert other.read_text() != text
     config = HemiDiffConfig.from_pretrained(tmp_path / "ckpt")
     config.robot_description = str(other)

@@ -13,6 +13,12 @@ flush with the finger, less where its surface curves away, zero beyond ``SKIN_TH
 surface would read only the micrometre contact penetration of MuJoCo's stiff contacts.) Output: float32
 (16, 16, 4) in millimetres, channels ``[L arm L finger, L arm R finger, R arm L finger, R arm R finger]``;
 rows run from the fingertip toward the base, columns across the finger.
+
+MuJoCo versions: from 3.9 the sensor's first channel is the largest penetration depth over the touching geoms. From
+3.3.5 to 3.8 (the range ``gym-aloha`` and ``dm-control`` 1.0 allow) it is the sum over touching geoms of the pressure
+``d / (LEGACY_MAX_DEPTH - d)`` of the signed distance ``d <= 0``; ``TactileReader`` inverts that map, which gives the
+same depth exactly wherever one geom reaches a taxel (two geoms reaching one taxel read the depth of their summed
+pressure, at least the larger depth).
 """
 
 from __future__ import annotations
@@ -32,6 +38,18 @@ PLATE_THICKNESS = 1e-5
 """z scale (m) of the builtin plate; MuJoCo puts its taxels this far along the plate's -z from the geom frame."""
 FACE_CONE_DEG = 30.0
 """Largest angle between a face normal and the direction to the sibling finger for it to count as inner."""
+
+
+LEGACY_MAX_DEPTH = 0.05
+"""``kMaxDepth`` (m) of MuJoCo < 3.9's tactile pressure ``d / (kMaxDepth - d)``."""
+REPORTS_DEPTH = tuple(int(part) for part in mujoco.__version__.split(".")[:2]) >= (3, 9)
+"""Whether this MuJoCo's tactile sensor reports penetration depth (>= 3.9) rather than the legacy pressure."""
+
+
+def depth_from_legacy_pressure(pressure: np.ndarray) -> np.ndarray:
+    """Penetration depth (m, >= 0) from MuJoCo < 3.9's tactile reading ``p = d / (K - d)``, ``d <= 0``: ``-pK/(1+p)``."""
+    pressure = np.clip(pressure, -1.0 + 1e-12, 0.0)
+    return 0.0 - pressure * LEGACY_MAX_DEPTH / (1.0 + pressure)
 
 
 def _hull_in_body_frame(model: mujoco.MjModel, geom: int) -> tuple[np.ndarray, np.ndarray]:
@@ -171,8 +189,9 @@ class TactileReader:
 
     def read(self, data: mujoco.MjData) -> np.ndarray:
         """Penetration depth (mm) per taxel, (16, 16, n_pads), channels last."""
-        depth = np.stack(
+        reading = np.stack(
             [data.sensordata[s].reshape(RESOLUTION, RESOLUTION) for s in self._slices],
             axis=-1,
         )
+        depth = reading if REPORTS_DEPTH else depth_from_legacy_pressure(reading)
         return (depth * 1000.0).astype(np.float32)

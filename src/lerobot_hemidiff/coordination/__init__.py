@@ -6,13 +6,17 @@ from .guidance import ChunkGuide, CoordinationGuidance, GuidanceRecord
 from .kinematics import (
     DEFAULT_LEFT_ARM,
     DEFAULT_RIGHT_ARM,
+    DEFAULT_ROBOT,
     DEFAULT_ROBOT_DESCRIPTION,
+    ROBOTS,
     ArmChain,
     BimanualKinematics,
+    PackagedRobot,
     RobotDescriptionMismatchError,
     description_fingerprint,
     kinematic_mjcf,
     load_robot_description,
+    robot_chains,
 )
 from .reference import (
     DemonstrationReference,
@@ -24,7 +28,9 @@ from .reference import (
 __all__ = [
     "DEFAULT_LEFT_ARM",
     "DEFAULT_RIGHT_ARM",
+    "DEFAULT_ROBOT",
     "DEFAULT_ROBOT_DESCRIPTION",
+    "ROBOTS",
     "ArmChain",
     "BimanualKinematics",
     "ChunkGuide",
@@ -32,6 +38,7 @@ __all__ = [
     "CoordinationGuidance",
     "DemonstrationReference",
     "GuidanceRecord",
+    "PackagedRobot",
     "RobotDescriptionMismatchError",
     "description_fingerprint",
     "kinematic_mjcf",
@@ -39,6 +46,7 @@ __all__ = [
     "load_robot_description",
     "mean_rotation",
     "relative_pose_errors",
+    "robot_chains",
     "rotation_angle",
     "sliding_window_mean",
 ]

@@ -6,6 +6,9 @@ does not include the base's own pose, so the base's world pose is computed once 
 and composed in front. The description text and its SHA-256 fingerprint are buffers of
 :class:`BimanualKinematics`, so a checkpoint carries its kinematics, and loading a checkpoint into a
 module built from a different description raises :class:`RobotDescriptionMismatchError`.
+
+Packaged robots (:data:`ROBOTS`) ship their kinematics-only description and their arms' chains, so
+``load_robot_description("gym_aloha")`` and :func:`robot_chains` need neither the simulator nor its meshes.
 """
 
 from __future__ import annotations
@@ -20,11 +23,8 @@ import numpy as np
 import pytorch_kinematics as pk
 import pytorch_kinematics.mjcf as pk_mjcf
 import torch
-from gym_bimanual.constants import ARM_CHAINS, ARM_JOINT_DIMS
+from gym_bimanual.constants import ARM_CHAINS, ARM_JOINT_DIMS, ARMS
 from torch import nn
-
-DEFAULT_ROBOT_DESCRIPTION = Path(__file__).parent / "assets" / "bimanual_robot.xml"
-"""The packaged default: ``gym_bimanual``'s ``robot_mjcf()`` (kinematics only), committed as a file."""
 
 # pytorch-kinematics 0.10 keys its MuJoCo joint-type map by ``mjtJoint`` enums; with mujoco >= 4 a
 # numpy integer no longer looks up an enum key (``KeyError: np.int32(3)`` for every hinge). Integer
@@ -53,6 +53,49 @@ class ArmChain:
     """Indices of this arm's joints in the action vector, in chain order (base to TCP)."""
 
 
+@dataclass(frozen=True)
+class PackagedRobot:
+    """A robot whose kinematics-only description ships with this package."""
+
+    description: Path
+    """Its kinematics-only MJCF (:func:`kinematic_mjcf` of the simulator's XML), committed as a file."""
+    chains: dict[str, tuple[str, str]]
+    """Each arm's ``(base body, TCP site)`` in ``description``, keyed ``"left"`` / ``"right"``."""
+
+
+_ASSETS = Path(__file__).parent / "assets"
+ROBOTS = {
+    # kinematic_mjcf(gym_bimanual.robot.robot_mjcf())
+    "gym_bimanual": PackagedRobot(_ASSETS / "bimanual_robot.xml", ARM_CHAINS),
+    # kinematic_mjcf(gym_aloha.constants.ASSETS_DIR / "bimanual_viperx_transfer_cube.xml"): its vx300s arms (the
+    # insertion task's are the same); each TCP is the calibration site 0.15 m ahead of the gripper link, between
+    # the fingertips.
+    "gym_aloha": PackagedRobot(
+        _ASSETS / "gym_aloha_robot.xml", {arm: (f"vx300s_{arm}", f"cali_{arm}_site1") for arm in ARMS}
+    ),
+}
+"""Packaged robots by the name ``robot_description`` accepts."""
+DEFAULT_ROBOT = "gym_bimanual"
+"""The robot ``robot_description=None`` means."""
+DEFAULT_ROBOT_DESCRIPTION = ROBOTS[DEFAULT_ROBOT].description
+"""The packaged default robot's description file."""
+
+
+def _known_robots() -> str:
+    return ", ".join(repr(name) for name in ROBOTS)
+
+
+def robot_chains(robot: str | None) -> dict[str, tuple[str, str]]:
+    """Each arm's ``(base body, TCP site)`` chain of the packaged robot named ``robot`` (``None``: the default)."""
+    name = DEFAULT_ROBOT if robot is None else robot
+    if name not in ROBOTS:
+        raise ValueError(
+            f"robot description {robot!r} is not a packaged robot (known robots: {_known_robots()}), so it has no "
+            "default arm chains: give them with --policy.left_arm_chain and --policy.right_arm_chain"
+        )
+    return dict(ROBOTS[name].chains)
+
+
 def description_fingerprint(description: str) -> str:
     """SHA-256 hex digest of a robot description's text."""
     return hashlib.sha256(description.encode("utf-8")).hexdigest()
@@ -79,14 +122,20 @@ def kinematic_mjcf(source: str | Path) -> str:
 def load_robot_description(source: str | Path | None) -> str:
     """The robot description text from ``source``.
 
-    ``None`` gives the packaged default; a path ending in ``.urdf`` is read as URDF text; any other
-    path is read as MJCF and reduced to :func:`kinematic_mjcf` (so meshes next to it are not needed).
+    ``None`` gives the packaged default; the name of a packaged robot (a key of :data:`ROBOTS`) gives its
+    packaged text (a name wins over a file of that name); a path ending in ``.urdf`` is read as URDF text;
+    any other path is read as MJCF and reduced to :func:`kinematic_mjcf` (so meshes next to it are not needed).
     """
     if source is None:
-        return DEFAULT_ROBOT_DESCRIPTION.read_text()
+        source = DEFAULT_ROBOT
+    if isinstance(source, str) and source in ROBOTS:
+        return ROBOTS[source].description.read_text()
     path = Path(source).expanduser()
     if not path.is_file():
-        raise FileNotFoundError(f"robot description {str(source)!r} is not a file (expected an MJCF .xml or a .urdf)")
+        raise FileNotFoundError(
+            f"robot description {str(source)!r} is not a file (expected an MJCF .xml or a .urdf) nor a packaged "
+            f"robot (known robots: {_known_robots()})"
+        )
     if path.suffix.lower() == ".urdf":
         return path.read_text()
     return kinematic_mjcf(path)
@@ -166,6 +215,18 @@ def _same_kinematics(first: pk.SerialChain, second: pk.SerialChain, samples: int
     with torch.no_grad():
         return torch.allclose(first.forward_kinematics(q).get_matrix(), second.forward_kinematics(q).get_matrix(),
                               atol=1e-6)
+
+
+def _packaged_robot_named(fingerprint: str) -> str | None:
+    """The name of the packaged robot whose description has this fingerprint, if any."""
+    for name, robot in ROBOTS.items():
+        if description_fingerprint(robot.description.read_text()) == fingerprint:
+            return name
+    return None
+
+
+def _packaged_note(robot: str | None) -> str:
+    return f", the packaged robot {robot!r}" if robot else ""
 
 
 class BimanualKinematics(nn.Module):
@@ -251,11 +312,15 @@ class BimanualKinematics(nn.Module):
             if saved != self.description_fingerprint:
                 text_key = prefix + "robot_description"
                 saved_len = state_dict[text_key].numel() if text_key in state_dict else "unknown"
+                saved_robot = _packaged_robot_named(saved)
+                fix = f": --policy.robot_description={saved_robot}" if saved_robot else ""
                 raise RobotDescriptionMismatchError(
-                    f"the checkpoint was trained with robot description sha256 {saved} ({saved_len} bytes) but the "
-                    f"policy is configured with sha256 {self.description_fingerprint} "
-                    f"({self.robot_description.numel()} bytes): point `robot_description` at the robot the "
-                    "checkpoint was trained on (its text is stored in the checkpoint)"
+                    f"the checkpoint was trained with robot description sha256 {saved} ({saved_len} bytes"
+                    f"{_packaged_note(saved_robot)}) but the policy is configured with sha256 "
+                    f"{self.description_fingerprint} ({self.robot_description.numel()} bytes"
+                    f"{_packaged_note(_packaged_robot_named(self.description_fingerprint))}): point "
+                    "`robot_description` at the robot the checkpoint was trained on (its text is stored in the "
+                    f"checkpoint){fix}"
                 )
 
     def _load_from_state_dict(self, state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs):
@@ -263,7 +328,7 @@ class BimanualKinematics(nn.Module):
         super()._load_from_state_dict(state_dict, prefix, local_metadata, strict, missing_keys, unexpected_keys, error_msgs)
 
 
-DEFAULT_LEFT_ARM = ArmChain(*ARM_CHAINS["left"], joint_dims=ARM_JOINT_DIMS["left"])
-"""The packaged robot's left arm: its six joints' action dims (its gripper stays outside FK)."""
-DEFAULT_RIGHT_ARM = ArmChain(*ARM_CHAINS["right"], joint_dims=ARM_JOINT_DIMS["right"])
-"""The packaged robot's right arm: its six joints' action dims (its gripper stays outside FK)."""
+DEFAULT_LEFT_ARM = ArmChain(*ROBOTS[DEFAULT_ROBOT].chains["left"], joint_dims=ARM_JOINT_DIMS["left"])
+"""The default robot's left arm: its six joints' action dims (its gripper stays outside FK)."""
+DEFAULT_RIGHT_ARM = ArmChain(*ROBOTS[DEFAULT_ROBOT].chains["right"], joint_dims=ARM_JOINT_DIMS["right"])
+"""The default robot's right arm: its six joints' action dims (its gripper stays outside FK)."""

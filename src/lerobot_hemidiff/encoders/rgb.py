@@ -48,8 +48,9 @@ def _pretrained_backbone_state_dict(backbone: str, pretrained_weights: str) -> d
 class RgbEncoder(nn.Module):
     """Encodes (B, num_cameras, C, H, W) images to (B, num_cameras * feature_dim) features.
 
-    Each camera goes through `lerobot.policies.diffusion.modeling_diffusion.DiffusionRgbEncoder`: random crop in
-    training mode and center crop in eval mode, a torchvision ResNet without its pooling/fc head (BatchNorm
+    Each camera goes through `lerobot.policies.diffusion.modeling_diffusion.DiffusionRgbEncoder`: an optional resize
+    (torchvision `Resize`, as LeRobot diffusion's `resize_shape`), random crop in training mode and center crop in
+    eval mode, a torchvision ResNet without its pooling/fc head (BatchNorm
     replaced by GroupNorm when `use_group_norm`), spatial softmax keypoints, Linear + ReLU. The crop location is
     drawn once per forward call and shared by the batch (LeRobot's behaviour). Features are concatenated in
     camera order.
@@ -62,7 +63,8 @@ class RgbEncoder(nn.Module):
         image_shape: (C, H, W) of every camera's image.
         num_cameras: number of cameras stacked in dim 1 of the input.
         feature_dim: output size per camera (the Linear after the spatial softmax).
-        crop_shape: (H, W) of the crop; None disables cropping.
+        resize_shape: (H, W) every image is resized to before the crop; None keeps `image_shape`.
+        crop_shape: (H, W) of the crop, within the (resized) image; None disables cropping.
         crop_is_random: random crop in training mode (center crop at eval either way); False always center-crops.
         backbone: torchvision model builder name, e.g. "resnet18".
         pretrained_weights: None (trained from scratch), a local state-dict file of the torchvision backbone
@@ -78,6 +80,7 @@ class RgbEncoder(nn.Module):
         image_shape: tuple[int, int, int],
         num_cameras: int,
         feature_dim: int = 64,
+        resize_shape: tuple[int, int] | None = None,
         crop_shape: tuple[int, int] | None = None,
         crop_is_random: bool = True,
         backbone: str = "resnet18",
@@ -91,11 +94,15 @@ class RgbEncoder(nn.Module):
             raise ValueError(f"RgbEncoder expects image_shape (C, H, W), got {tuple(image_shape)}")
         if num_cameras < 1:
             raise ValueError(f"RgbEncoder needs num_cameras >= 1, got {num_cameras}")
+        if resize_shape is not None and (len(resize_shape) != 2 or min(resize_shape) < 1):
+            raise ValueError(f"RgbEncoder resize_shape must be (H, W) with H, W >= 1, got {resize_shape}")
+        encoded_hw = tuple(resize_shape) if resize_shape is not None else tuple(image_shape[1:])
         if crop_shape is not None and (
-            len(crop_shape) != 2 or crop_shape[0] > image_shape[1] or crop_shape[1] > image_shape[2]
+            len(crop_shape) != 2 or crop_shape[0] > encoded_hw[0] or crop_shape[1] > encoded_hw[1]
         ):
             raise ValueError(
-                f"RgbEncoder crop_shape must be (H, W) within the image {tuple(image_shape[1:])}, got {crop_shape}"
+                f"RgbEncoder crop_shape must be (H, W) within the {'resized ' if resize_shape else ''}image "
+                f"{encoded_hw}, got {crop_shape}"
             )
         if pretrained_weights is not None and use_group_norm:
             raise ValueError(
@@ -114,7 +121,7 @@ class RgbEncoder(nn.Module):
         self.output_dim = num_cameras * feature_dim
         # The attributes DiffusionRgbEncoder reads from a DiffusionConfig.
         lerobot_config = SimpleNamespace(
-            resize_shape=None,
+            resize_shape=None if resize_shape is None else tuple(resize_shape),
             crop_shape=None if crop_shape is None else tuple(crop_shape),
             crop_is_random=crop_is_random,
             vision_backbone=backbone,
@@ -128,7 +135,7 @@ class RgbEncoder(nn.Module):
             encoder = DiffusionRgbEncoder(lerobot_config)
             if encoder.pool._in_h * encoder.pool._in_w == 1:
                 raise ValueError(
-                    f"RgbEncoder: the {backbone} feature map of a {lerobot_config.crop_shape or self.image_shape[1:]}"
+                    f"RgbEncoder: the {backbone} feature map of a {lerobot_config.crop_shape or encoded_hw}"
                     " input is 1x1, so the spatial-softmax keypoints would not depend on the image; use images"
                     " (or crops) larger than 32 pixels per side"
                 )

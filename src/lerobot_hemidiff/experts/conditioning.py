@@ -41,6 +41,7 @@ def _rgb_encoder(keys: list[str], shape: tuple[int, ...], spec: ExpertSpec, conf
         image_shape=shape,
         num_cameras=len(keys),
         feature_dim=spec.feature_dim,
+        resize_shape=tuple(spec.resize_shape) if spec.resize_shape else None,
         crop_shape=tuple(spec.crop_shape) if spec.crop_shape else None,
         crop_is_random=spec.crop_is_random,
         backbone=spec.vision_backbone,
