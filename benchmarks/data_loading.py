@@ -3,6 +3,7 @@
 Run from the repository root:
 
     MUJOCO_GL=egl .venv/bin/python -m benchmarks.data_loading --episodes 4 --samples 40
+    MUJOCO_GL=egl .venv/bin/python -m benchmarks.data_loading --episodes 4 --samples 40 --only video
     MUJOCO_GL=egl .venv/bin/python -m benchmarks.data_loading --episodes 1 --samples 5 --only state --results /tmp/d
 
 For each configuration, ``hemidiff-demos`` records ``--episodes`` LiftTray episodes into a temporary dataset;
@@ -12,14 +13,24 @@ then ``LeRobotDataset`` with HemiDiff's default windows (2 observation steps, 16
 sample are reported, with the time a batch of 64 takes in one loader process. LeRobot 0.6 decodes non-video
 features row by row into Python lists (``hf_transform_to_torch``), and every delta-timestamp query decodes whole
 rows, so array-valued features (point clouds, tactile pads) are paid for on every one of the ~20 rows a sample
-touches; the fast reader indexes in-memory columns. Writes ``benchmarks/results/data_loading/`` (``results.json``,
-``report.md``).
+touches; the fast reader indexes in-memory columns.
+
+The ``video`` configurations record two cameras (``top``, ``left_wrist``) as PNG and convert them to LeRobot's video
+format (LeRobot's ``convert_image_to_video_dataset``, its default AV1 encoder); each is read by LeRobot's reader, by
+the fast reader with videos decoded per sample by LeRobot (``HEMIDIFF_VIDEO_FRAMES=0``) and by the fast reader with
+its frame store (``lerobot_hemidiff.video_frames``), each timed alone; the store's first use (decoding every episode
+into an empty frame folder) is timed apart from the per-sample reads.
+
+Writes ``benchmarks/results/data_loading/`` (``results.json``, ``report.md``): the ``samples`` section from the
+array and PNG configurations, ``video_samples`` from the video ones. A run replaces only the sections it measured
+rows for, so ``--only video`` leaves ``samples`` as it was (while ``--only state`` replaces ``samples`` by its one row).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import tempfile
 import time
@@ -54,6 +65,28 @@ CONFIGS = {
     "one 96x128 camera + pointcloud 128 + tactile": (["rgb", "pointcloud", "tactile"], 128),
 }
 """Name -> (modalities, points per cloud)."""
+VIDEO_CONFIGS = {
+    "video: 2 cameras 96x128": (96, 128),
+    "video: 2 cameras 480x640": (480, 640),
+}
+"""Name -> the cameras' (height, width): the training size of the main job's images, and ALOHA's recorded size."""
+VIDEO_CAMERAS = ["top", "left_wrist"]
+VIDEO_COLUMNS = [
+    schema.column("config", "recorded"),
+    schema.column("frames", "frames"),
+    schema.column("ms_per_sample", "LeRobot's reader: ms per sample", "{ms_per_sample:.1f}"),
+    schema.column("no_store_ms_per_sample", "fast reader, videos decoded per sample: ms",
+                  "{no_store_ms_per_sample:.1f}"),
+    schema.column("store_ms_per_sample", "fast reader + frame store: ms per sample", "{store_ms_per_sample:.2f}"),
+    schema.column("store_build_s", "frame store first use: s", "{store_build_s:.2f}"),
+    schema.column("store_mb", "frame store: MB", "{store_mb:.0f}"),
+    schema.column("speed_up", "speed-up", "{speed_up:.0f}x"),
+]
+VIDEO_DESCRIPTION = ("Two video cameras (AV1, LeRobot's default encoder) + the 14-dim state; one sample = 2 "
+                     "observation steps of the state and both cameras + 16 actions; median over spread-out frames. "
+                     "The frame store's first use decodes every episode of both cameras once, into an empty folder "
+                     "(one sample read per episode); its per-sample time is measured after. Speed-up: LeRobot's "
+                     "reader over the frame store.")
 DESCRIPTION = ("One sample = 2 observation steps of the state and each modality + 16 actions (HemiDiff's default "
                "windows); median over spread-out frames; point clouds cropped as in the main job. 2048 points: a "
                "dense cloud, as a DP3-style expert reads before its own crop and farthest-point sampling inside the "
@@ -67,7 +100,20 @@ def record(root: Path, modalities: list[str], points: int, episodes: int) -> Non
                 "--modalities", *modalities])
 
 
-def ms_per_sample(root: Path, modalities: list[str], samples: int, fast: bool) -> float:
+def to_video(root: Path) -> Path:
+    """The PNG dataset at `root` converted to LeRobot's video format, at `root`_video."""
+    from lerobot.datasets.dataset_tools import convert_image_to_video_dataset
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    video_root = root.with_name(root.name + "_video")
+    convert_image_to_video_dataset(LeRobotDataset("local/data_loading", root=root), output_dir=video_root,
+                                   repo_id="local/data_loading", num_workers=1)
+    return video_root
+
+
+def training_dataset(root: Path, modalities: list[str], fast: bool):
+    """The dataset at `root` with HemiDiff's default windows over the state and `modalities`, read by the fast
+    reader or by LeRobot's."""
     from lerobot.datasets.lerobot_dataset import LeRobotDataset, LeRobotDatasetMetadata
     from lerobot.utils.feature_utils import dataset_to_policy_features
 
@@ -77,7 +123,11 @@ def ms_per_sample(root: Path, modalities: list[str], samples: int, fast: bool) -
     features = dataset_to_policy_features(LeRobotDatasetMetadata("local/data_loading", root=root).features)
     observation = [OBS_STATE, *(key for m in modalities for key in modality_keys(m, features))]
     delta = {key: [-0.1, 0.0] for key in observation} | {ACTION: [i / 10 for i in range(16)]}
-    dataset = LeRobotDataset("local/data_loading", root=root, delta_timestamps=delta)
+    return LeRobotDataset("local/data_loading", root=root, delta_timestamps=delta)
+
+
+def ms_per_sample(root: Path, modalities: list[str], samples: int, fast: bool) -> float:
+    dataset = training_dataset(root, modalities, fast)
     dataset[0]  # warm-up
     times = []
     for i in range(samples):
@@ -87,12 +137,50 @@ def ms_per_sample(root: Path, modalities: list[str], samples: int, fast: bool) -
     return 1e3 * sorted(times)[len(times) // 2]
 
 
-def section(rows: list[dict], prov: dict, settings: dict) -> dict:
-    for row in rows:
-        row["speed_up"] = row["ms_per_sample"] / row["fast_ms_per_sample"]
-    return schema.section(
-        "samples", "Milliseconds per training sample, LeRobot's reader vs the fast reader", COLUMNS, rows,
-        provenance=prov, settings=settings, description=DESCRIPTION)
+def video_row(root: Path, samples: int, frames_folder: Path) -> dict:
+    """LeRobot's reader, the fast reader without and with its frame store on the video dataset at `root`, each
+    timed alone; the store first built from an empty `frames_folder`."""
+    from lerobot_hemidiff import video_frames
+
+    os.environ[video_frames.FOLDER] = str(frames_folder)
+    os.environ[video_frames.SWITCH] = "0"
+    stock, no_store = (ms_per_sample(root, ["rgb"], samples, use_fast) for use_fast in (False, True))
+    os.environ[video_frames.SWITCH] = "1"
+    dataset = training_dataset(root, ["rgb"], fast=True)
+    start = time.perf_counter()
+    for episode in range(dataset.meta.total_episodes):
+        dataset[dataset.meta.episodes[episode]["dataset_from_index"]]
+    build_s = time.perf_counter() - start
+    store = ms_per_sample(root, ["rgb"], samples, fast=True)
+    return {"frames": len(dataset), "ms_per_sample": stock, "no_store_ms_per_sample": no_store,
+            "store_ms_per_sample": store, "store_build_s": build_s,
+            "store_mb": sum(path.stat().st_size for path in frames_folder.rglob("*.npy")) / 1e6,
+            "speed_up": stock / store}
+
+
+def measure(args: argparse.Namespace, tmp: Path) -> tuple[list[dict], list[dict]]:
+    """The rows of the configurations `args.only` selects: array/PNG ones, video ones."""
+    rows, video_rows = [], []
+    for name, (modalities, points) in CONFIGS.items():
+        if not re.search(args.only, name):
+            continue
+        root = tmp / name.replace(" ", "_").replace(",", "").replace("+", "and")
+        record(root, modalities, points, args.episodes)
+        stock, fast = (ms_per_sample(root, modalities, args.samples, use_fast) for use_fast in (False, True))
+        rows.append({"config": name, "modalities": modalities, "num_points": points, "ms_per_sample": stock,
+                     "s_per_batch_64": 64 * stock / 1e3, "fast_ms_per_sample": fast,
+                     "fast_s_per_batch_64": 64 * fast / 1e3, "speed_up": stock / fast})
+        print(json.dumps(rows[-1]), flush=True)
+    for name, (height, width) in VIDEO_CONFIGS.items():
+        if not re.search(args.only, name):
+            continue
+        root = tmp / f"video_{height}x{width}"
+        runner.run([runner.BIN / "hemidiff-demos", "--task", "LiftTray-v0", "--episodes", args.episodes,
+                    "--root", root, "--cameras", *VIDEO_CAMERAS, "--image-size", height, width, "--modalities", "rgb"])
+        video_rows.append({"config": name, "cameras": VIDEO_CAMERAS, "image_size": [height, width],
+                           **video_row(to_video(root), args.samples, tmp / f"frames_{height}x{width}")})
+        print(json.dumps(video_rows[-1]), flush=True)
+    return rows, video_rows
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -101,20 +189,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--samples", type=int, default=60, help="samples timed per configuration (median)")
     parser.add_argument("--only", default="", help="regex: measure only the configurations whose name matches")
     args, run = schema.start(parser, SUITE, argv)
-    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for name, (modalities, points) in CONFIGS.items():
-            if not re.search(args.only, name):
-                continue
-            root = Path(tmp) / name.replace(" ", "_").replace(",", "").replace("+", "and")
-            record(root, modalities, points, args.episodes)
-            stock, fast = (ms_per_sample(root, modalities, args.samples, use_fast) for use_fast in (False, True))
-            rows.append({"config": name, "modalities": modalities, "num_points": points, "ms_per_sample": stock,
-                         "s_per_batch_64": 64 * stock / 1e3, "fast_ms_per_sample": fast,
-                         "fast_s_per_batch_64": 64 * fast / 1e3})
-            print(json.dumps(rows[-1]), flush=True)
-    settings = {"episodes": args.episodes, "samples": args.samples}
-    schema.merge(args.results, SUITE, TITLE, section(rows, run.finish(), settings))
+        rows, video_rows = measure(args, Path(tmp))
+    prov, settings = run.finish(), {"episodes": args.episodes, "samples": args.samples}
+    sections = [
+        schema.section(name, title, columns, section_rows, provenance=prov, settings=settings, description=text)
+        for name, title, columns, section_rows, text in (
+            ("samples", "Milliseconds per training sample, LeRobot's reader vs the fast reader", COLUMNS, rows,
+             DESCRIPTION),
+            ("video_samples", "Milliseconds per training sample from video cameras, with and without the frame "
+             "store", VIDEO_COLUMNS, video_rows, VIDEO_DESCRIPTION),
+        ) if section_rows
+    ]
+    schema.merge(args.results, SUITE, TITLE, *sections)
 
 
 if __name__ == "__main__":

@@ -1,5 +1,6 @@
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 import torch
@@ -7,6 +8,8 @@ import torch
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
+# The fast reader's decoded video frames (lerobot_hemidiff.video_frames) go to a folder of this run, not ~/.cache.
+os.environ.setdefault("HEMIDIFF_VIDEO_FRAMES_DIR", tempfile.mkdtemp(prefix="hemidiff_video_frames_"))
 sys.path.insert(0, str(Path(__file__).parent / "policy"))
 torch.set_num_threads(1)
 

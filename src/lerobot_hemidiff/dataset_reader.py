@@ -10,7 +10,9 @@ depth units, `task`) from a `ColumnStore`:
   LeRobot's formatter gives them (floats -> float32, integers -> int64, bool -> bool), and a sample indexes them;
 - image columns (PNG in the parquet files) are decoded only at the rows of the sample, by the dataset's own
   `datasets.Image` feature, into the same float32 CHW tensors as LeRobot's;
-- video features go through LeRobot's own decoder, unchanged.
+- video features are decoded once per camera and episode by LeRobot's own decoder into memory-mapped files
+  (`video_frames.VideoFrames`: where they live, how they are keyed and bounded), and a sample indexes them; an
+  episode the store does not hold, or every video with `HEMIDIFF_VIDEO_FRAMES=0`, goes through LeRobot's decoder.
 
 The store checks the columns against `meta/info.json` (every declared feature present, every array of its declared
 shape) and names the feature on a mismatch; a parquet file that cannot be read is named too. A dataset with columns
@@ -21,7 +23,8 @@ The replacement is written for `SUPPORTED_LEROBOT`; on any other version `instal
 `HEMIDIFF_FAST_DATASET=0` to use LeRobot's reader. Installed when `lerobot_hemidiff` is imported, i.e. in every
 LeRobot CLI through the plugin discovery. That discovery runs in the CLI's main process only, so a reader pickled into
 a spawned DataLoader worker (lerobot-train's default start method) is rebuilt by `rebuild_reader`, whose import
-installs the fast reader in the worker too; its store stays behind (each process builds its own).
+installs the fast reader in the worker too; its stores stay behind (each process builds its own column store and
+maps the shared video frame files).
 """
 
 from __future__ import annotations
@@ -44,6 +47,9 @@ from lerobot.datasets.language import LANGUAGE_COLUMNS
 from packaging.specifiers import SpecifierSet
 from torch import Tensor
 
+from lerobot_hemidiff import video_frames
+from lerobot_hemidiff.video_frames import VideoFrames, secondary_worker
+
 logger = logging.getLogger(__name__)
 
 SUPPORTED_LEROBOT = ">=0.6.1,<0.7"
@@ -58,9 +64,10 @@ _STOCK = {
 _announced = False
 
 
-def enabled() -> bool:
-    """Whether `SWITCH` allows the fast reader (default: yes)."""
-    return os.environ.get(SWITCH, "1").strip().lower() not in ("0", "false", "off", "no")
+def enabled(switch: str = SWITCH) -> bool:
+    """Whether the environment variable `switch` (`SWITCH` or `video_frames.SWITCH`) allows its part of the fast
+    reader (default: yes)."""
+    return os.environ.get(switch, "1").strip().lower() not in ("0", "false", "off", "no")
 
 
 def install() -> bool:
@@ -83,8 +90,8 @@ def uninstall() -> None:
 
 
 def reduce_reader(self: DatasetReader) -> tuple:
-    """Pickle a reader as `rebuild_reader(its attributes but the store)`: unpickling imports this module."""
-    return rebuild_reader, ({key: value for key, value in self.__dict__.items() if key != "_hemidiff_store"},)
+    """Pickle a reader as `rebuild_reader(its attributes but the stores)`: unpickling imports this module."""
+    return rebuild_reader, ({key: value for key, value in self.__dict__.items() if not key.startswith("_hemidiff")},)
 
 
 def rebuild_reader(state: dict) -> DatasetReader:
@@ -217,11 +224,28 @@ def column_store(reader: DatasetReader) -> ColumnStore | None:
     return store
 
 
+def frame_store(reader: DatasetReader, store: ColumnStore) -> VideoFrames | None:
+    """The reader's video frame store for its current column store, planned on first use; None when the dataset has
+    no video or `video_frames.SWITCH` keeps LeRobot's decoder."""
+    cached_for, cached = getattr(reader, "_hemidiff_frames", (None, None))
+    if cached_for is store:
+        return cached
+    frames = None
+    if reader._meta.video_keys and enabled(video_frames.SWITCH):
+        episodes = {ep: reader._meta.episodes[ep] for ep in torch.unique(store.tensors["episode_index"]).tolist()}
+        frames = VideoFrames(reader, {
+            ep: store.rows("timestamp", relative_rows(reader, store, range(row["dataset_from_index"],
+                                                                           row["dataset_to_index"]))).tolist()
+            for ep, row in episodes.items()
+        })
+    reader._hemidiff_frames = (store, frames)
+    return frames
+
+
 def announce(store: ColumnStore) -> None:
     """Say once per run (not again in each DataLoader worker) that the fast reader is in use."""
     global _announced
-    worker = torch.utils.data.get_worker_info()
-    if _announced or (worker is not None and worker.id > 0):
+    if _announced or secondary_worker():
         return
     _announced = True
     logger.info(
@@ -229,6 +253,13 @@ def announce(store: ColumnStore) -> None:
         "memory (%.0f MB), %d image columns decoded per sample row; %s=0 restores LeRobot's reader",
         SUPPORTED_LEROBOT, version("lerobot"), len(store.tensors), store.nbytes / 1e6, len(store.images), SWITCH,
     )
+
+
+def relative_rows(reader: DatasetReader, store: ColumnStore, absolute) -> Tensor:
+    """The store's rows at the absolute dataset indices `absolute`, mapped as LeRobot maps them: through the index
+    column for an episode selection, as themselves for a whole dataset."""
+    absolute = torch.tensor(list(absolute))
+    return absolute if reader._absolute_to_relative_idx is None else store.relative[absolute]
 
 
 def read_item(self: DatasetReader, idx) -> dict:
@@ -244,22 +275,13 @@ def read_item(self: DatasetReader, idx) -> dict:
     query_indices = None
     if self.delta_indices is not None:
         query_indices, padding = self._get_query_indices(abs_idx, ep_idx)
-        to_relative = store.relative if self._absolute_to_relative_idx is not None else None
-        relative = {
-            key: torch.tensor(q) if to_relative is None else to_relative[torch.tensor(q)]
-            for key, q in query_indices.items()
-        }
+        relative = {key: relative_rows(self, store, q) for key, q in query_indices.items()}
         item |= {key: store.rows(key, rel) for key, rel in relative.items() if key in queried}
         item |= padding
         item = {key: item[key] for key in [*store.columns, *padding] if key in item}  # LeRobot's key order
 
     if self._meta.video_keys:
-        timestamps = {
-            key: store.rows("timestamp", relative[key]).tolist() if query_indices and key in query_indices
-            else [item["timestamp"].item()]
-            for key in self._meta.video_keys
-        }
-        item = {**self._query_videos(timestamps, ep_idx), **item}
+        item = {**read_videos(self, store, ep_idx, abs_idx, query_indices), **item}
 
     if self._image_transforms is not None:
         for cam in self._meta.camera_keys:
@@ -270,6 +292,20 @@ def read_item(self: DatasetReader, idx) -> dict:
             item[key] = item[key] * MM_PER_METRE if unit == DEPTH_METER_UNIT else item[key] / MM_PER_METRE
     item["task"] = self._meta.tasks.iloc[int(item["task_index"])].name
     return item
+
+
+def read_videos(reader: DatasetReader, store: ColumnStore, ep_idx: int, abs_idx: int,
+                query_indices: dict[str, list[int]] | None) -> dict[str, Tensor]:
+    """Every video feature of the sample at absolute index `abs_idx`, as LeRobot's `_query_videos` returns it: from
+    the frame store, or decoded by LeRobot for the cameras whose episode it does not hold."""
+    rows = {key: query_indices[key] if query_indices and key in query_indices else [abs_idx]
+            for key in reader._meta.video_keys}
+    frames = frame_store(reader, store)
+    videos = {key: frames.read(key, ep_idx, key_rows) if frames is not None else None for key, key_rows in rows.items()}
+    missing = {key: store.rows("timestamp", relative_rows(reader, store, key_rows)).tolist()
+               for key, key_rows in rows.items() if videos[key] is None}
+    decoded = reader._query_videos(missing, ep_idx) if missing else {}
+    return {key: decoded[key] if value is None else value for key, value in videos.items()}
 
 
 def load_hf_dataset_naming_bad_files(self: DatasetReader) -> datasets.Dataset:
