@@ -1,0 +1,55 @@
+"""HemiDiff on LeRobot's ALOHA simulation end to end, through the public CLIs (`benchmarks.aloha`'s micro protocol):
+2 scripted demonstrations recorded as mp4, lerobot-train of HemiDiff for 2 steps, 1 lerobot-eval episode with
+`--env.type=aloha`."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from benchmarks import aloha
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_scripted_aloha_demos_train_hemidiff_and_evaluate_with_lerobots_aloha_env(tmp_path):
+    work, out = tmp_path / "work", tmp_path / "results"
+    cmd = [sys.executable, "-m", "benchmarks.aloha", "--protocol", "aloha_micro", "--workdir", str(work),
+           "--results", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=840)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-4000:]
+
+    data = work / "data" / "AlohaTransferCube-v0_2demos"
+    info = json.loads((data / "meta" / "info.json").read_text())
+    assert info["total_episodes"] == 2 and info["fps"] == 50
+    assert info["features"]["observation.images.top"]["dtype"] == "video"
+    assert info["features"]["observation.images.top"]["shape"][:2] == [480, 640]
+    assert info["features"]["observation.state"]["shape"] == [14] and info["features"]["action"]["shape"] == [14]
+    videos = [p for p in (data / "videos").rglob("*") if p.is_file()]
+    assert len(videos) == 1 and videos[0].suffix == ".mp4"  # one camera, its episodes in one file (LeRobot v3)
+
+    checkpoint = work / "train" / "hemidiff__AlohaTransferCube-v0" / "checkpoints" / "000002" / "pretrained_model"
+    config = json.loads((checkpoint / "config.json").read_text())
+    assert config["type"] == "hemidiff" and config["robot_description"] == "gym_aloha"
+    assert [e["input_keys"] for e in config["experts"]] == [["observation.images.top"], []]
+
+    eval_log = (work / "logs" / "eval_hemidiff__AlohaTransferCube-v0.log").read_text()
+    assert "--env.type=aloha" in eval_log and "--env.task=AlohaTransferCube-v0" in eval_log
+    ledger = json.loads((out / "ledger.json").read_text())
+    cell = ledger["cells"]["AlohaTransferCube-v0"]["hemidiff"]
+    assert cell["n"] == 1 and cell["seeds"] == [100000] and len(cell["per_episode"]) == 1
+    assert cell["provenance"]["training"]["git_commit"] == cell["provenance"]["evaluation"]["git_commit"]
+    assert "| hemidiff | " in (out / "report.md").read_text()
+
+    # a rerun finds every cell in the ledger and runs nothing
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and "aloha: AlohaTransferCube-v0 hemidiff" not in again.stdout
+
+
+def test_an_unknown_aloha_task_is_named(tmp_path):
+    protocol = json.loads((aloha.PROTOCOLS / "aloha_micro.json").read_text()) | {"tasks": ["AlohaFoo-v0"]}
+    path = tmp_path / "aloha_bad.json"
+    path.write_text(json.dumps(protocol))
+    with pytest.raises(ValueError, match="unknown ALOHA task 'AlohaFoo-v0'"):
+        aloha.load_protocol(str(path))
