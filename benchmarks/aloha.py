@@ -1,13 +1,15 @@
 """HemiDiff, LeRobot `act` and LeRobot `diffusion` on LeRobot's ALOHA simulation (gym-aloha), through the public CLIs.
 
     .venv/bin/python -m benchmarks.aloha --protocol aloha_cpu [--tasks AlohaTransferCube-v0] [--methods hemidiff act]
+    .venv/bin/python -m benchmarks.aloha --protocol aloha_cpu --budget    # measure unit costs, project the wall time
     .venv/bin/python -m benchmarks.aloha --protocol aloha_cpu --report-only      # rebuild the report from the ledger
     .venv/bin/python -m benchmarks.aloha --protocol aloha_micro --workdir /tmp/w --results /tmp/r   # test-sized
 
 Per task, `hemidiff-aloha-demos` records the protocol's scripted demonstrations (video, 480x640 `top` camera, like the
 hub's ALOHA sim datasets); every method trains with `lerobot-train --config_path=<the protocol's config>` on that one
 dataset for the same number of steps and is evaluated with `lerobot-eval --env.type=aloha` (LeRobot's own env
-config) on the same seeds. The report pairs HemiDiff with each baseline per task and pooled (exact McNemar).
+config) on the same seeds, through `benchmarks.aloha_eval` (gym-aloha draws only the camera its env returns: the
+same observations at a third of the cost). The report pairs HemiDiff with each baseline per task and pooled (exact McNemar).
 Resumable: a cell in ledger.json is never redone and a crashed training resumes from its last checkpoint. Writes
 ledger.json and report.md under benchmarks/results/aloha/<protocol>/ after every cell (commit that folder yourself).
 """
@@ -18,6 +20,7 @@ import argparse
 import json
 import shutil
 import sys
+import time
 from pathlib import Path
 
 from lerobot_hemidiff.aloha.tasks import get_task
@@ -29,6 +32,10 @@ from .reproduce.stats import mcnemar_exact, summarize
 HERE = Path(__file__).parent
 PROTOCOLS = HERE / "protocols"
 ALOHA_DEMOS = (sys.executable, "-m", "lerobot_hemidiff.cli.aloha_demos")
+ALOHA_EVAL = (sys.executable, "-m", "benchmarks.aloha_eval")
+"""lerobot-eval with gym-aloha rendering only the camera its env returns (`benchmarks.aloha_eval`)."""
+PROBE = {"demos": 2, "steps": 20}
+"""What `--budget` runs per task (demos) and per method (training steps, then one evaluation episode)."""
 BASELINES = ("act", "diffusion")
 """The methods HemiDiff is paired with."""
 ANCHORS = (
@@ -45,6 +52,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--tasks", nargs="+", help="subset of the protocol's tasks")
     parser.add_argument("--methods", nargs="+", help="subset of the protocol's methods")
     parser.add_argument("--report-only", action="store_true", help="rebuild report.md from ledger.json, run nothing")
+    parser.add_argument("--budget", action="store_true",
+                        help=f"record {PROBE['demos']} demos per task, train each method {PROBE['steps']} steps and "
+                             "evaluate one full episode, project the protocol's wall time to budget.json, exit")
     parser.add_argument("--workdir", type=Path, help="datasets, checkpoints, logs (default runs/aloha/<protocol>)")
     parser.add_argument("--results", type=Path, help="results folder (default benchmarks/results/aloha/<protocol>)")
     return parser.parse_args(argv)
@@ -84,7 +94,8 @@ def evaluate(work: Path, protocol: dict, method: str, task: str, checkpoint: Pat
     e = protocol["eval"]
     out = work / "eval" / f"{method}__{task}"
     shutil.rmtree(out, ignore_errors=True)
-    cmd = [*cells.LEROBOT_EVAL, f"--policy.path={checkpoint}", "--env.type=aloha", f"--env.task={task}",
+    cmd = [*(ALOHA_EVAL if e.get("observed_camera_only") else cells.LEROBOT_EVAL), f"--policy.path={checkpoint}",
+           "--env.type=aloha", f"--env.task={task}",
            f"--eval.n_episodes={e['episodes']}", "--eval.batch_size=1", f"--seed={e['seed']}",
            f"--policy.device={protocol['train']['device']}", f"--output_dir={out}"]
     if e.get("episode_length"):
@@ -95,6 +106,54 @@ def evaluate(work: Path, protocol: dict, method: str, task: str, checkpoint: Pat
     successes = [bool(s) for task_info in info["per_task"] for s in task_info["metrics"]["successes"]]
     return {**summarize(successes), "per_episode": successes, "seeds": [e["seed"] + i for i in range(e["episodes"])],
             "eval_seconds": round(seconds, 1), "provenance": records.cell(checkpoint, span)}
+
+
+def seconds_per_step(train_log: Path) -> float:
+    """Seconds per training step (update + data) of lerobot-train's last logged interval."""
+    logged = [line for line in train_log.read_text().splitlines() if "updt_s:" in line]
+    if not logged:
+        raise ValueError(f"{train_log} logs no training step (updt_s)")
+    fields = dict(part.split(":", 1) for part in logged[-1].split() if ":" in part)
+    return float(fields["updt_s"]) + float(fields["data_s"])
+
+
+def budget(work: Path, protocol: dict, tasks: list[str], methods: list[str], out: Path, invocation) -> dict:
+    """Unit costs on this machine (demo episode, training step, evaluation episode of full length) and the
+    protocol's projected wall time, written to budget.json."""
+    probe = {**protocol, "steps": PROBE["steps"], "demos": {**protocol["demos"], "episodes": PROBE["demos"]},
+             "eval": {**protocol["eval"], "episodes": 1, "episode_length": None}}
+    work = work / "budget"
+    units: dict = {"demo_episode_s": {}, "train_step_s": {}, "eval_episode_s": {}}
+    for task in tasks:
+        data_log = work / "logs" / f"demos_{task}_{PROBE['demos']}demos.log"
+        start = time.monotonic()
+        data = demos(work, probe, task)
+        units["demo_episode_s"][task] = round((time.monotonic() - start) / PROBE["demos"], 1)
+        print(f"aloha budget: {task} demos {units['demo_episode_s'][task]} s/episode ({data_log})", flush=True)
+    task = tasks[0]
+    for method in methods:
+        train_out = work / "train" / f"{method}__{task}"
+        config = provenance.ROOT / protocol["configs"][method]
+        checkpoint, _ = cells.lerobot_train(work, probe, train_out, PROBE["steps"], [f"--config_path={config}"],
+                                            demos(work, probe, task))
+        units["train_step_s"][method] = round(seconds_per_step(work / "logs" / f"train_{train_out.name}.log"), 3)
+        units["eval_episode_s"][method] = evaluate(work, probe, method, task, checkpoint)["eval_seconds"]
+        print(f"aloha budget: {method} {units['train_step_s'][method]} s/step, {units['eval_episode_s'][method]} s "
+              "per evaluation episode", flush=True)
+    n_tasks, d, e = len(protocol["tasks"]), protocol["demos"]["episodes"], protocol["eval"]["episodes"]
+    projected = {
+        "demos_s": round(sum(units["demo_episode_s"].get(t, max(units["demo_episode_s"].values())) * d
+                             for t in protocol["tasks"])),
+        **{f"{m}_train_s": round(units["train_step_s"][m] * protocol["steps"] * n_tasks) for m in methods},
+        **{f"{m}_eval_s": round(units["eval_episode_s"][m] * e * n_tasks) for m in methods},
+    }
+    projected["total_h"] = round(sum(projected.values()) / 3600, 1)
+    result = {"units": units, "projected": projected, "probe": PROBE, "probed_task": task,
+              "note": "an evaluation episode is timed at full length (a failure); successes end earlier",
+              "provenance": invocation.finish()}
+    (out / "budget.json").write_text(json.dumps(result, indent=2))
+    print(json.dumps(projected, indent=2))
+    return result
 
 
 def paired(ledger: dict, tasks: list[str]) -> list[dict]:
@@ -119,7 +178,8 @@ def report(name: str, protocol: dict, ledger: dict) -> str:
         f"- Demonstrations: {d['episodes']} scripted episodes per task (seeds from {d['seed']}), `top` camera at "
         f"{d['image_size'][0]}x{d['image_size'][1]}, mp4 (`hemidiff-aloha-demos`).",
         f"- Training: {protocol['steps']} steps per method ({', '.join(protocol['configs'][m] for m in protocol['methods'])}).",
-        f"- Evaluation: `lerobot-eval --env.type=aloha`, {e['episodes']} episodes per task on seeds {e['seed']}.."
+        "- Evaluation: `lerobot-eval --env.type=aloha`" + (" (through `benchmarks.aloha_eval`: gym-aloha draws only "
+        "`top`, the same observations)" if e.get("observed_camera_only") else "") + f", {e['episodes']} episodes per task on seeds {e['seed']}.."
         f"{e['seed'] + e['episodes'] - 1}" + (f", cut to {e['episode_length']} steps" if e.get("episode_length") else
                                              " (400 steps, LeRobot's default)") + ".",
         "", "| method | " + " | ".join(protocol["tasks"]) + " |", "|---|" + "---|" * len(protocol["tasks"]),
@@ -156,6 +216,9 @@ def main(argv: list[str] | None = None) -> None:
         ledger_path.write_text(json.dumps(ledger, indent=2))
         (out / "report.md").write_text(report(name, protocol, ledger))
 
+    if args.budget:
+        budget(work, protocol, args.tasks or protocol["tasks"], args.methods or protocol["methods"], out, invocation)
+        return
     if not args.report_only:
         for task in args.tasks or protocol["tasks"]:
             get_task(task)
