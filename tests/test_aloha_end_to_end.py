@@ -9,6 +9,7 @@ import sys
 import pytest
 
 from benchmarks import aloha
+from benchmarks.reproduce.stats import summarize
 
 
 @pytest.mark.slow
@@ -53,3 +54,33 @@ def test_an_unknown_aloha_task_is_named(tmp_path):
     path.write_text(json.dumps(protocol))
     with pytest.raises(ValueError, match="unknown ALOHA task 'AlohaFoo-v0'"):
         aloha.load_protocol(str(path))
+
+
+def test_the_report_pairs_hemidiff_with_each_baseline_per_task_and_pooled():
+    protocol = json.loads((aloha.PROTOCOLS / "aloha_cpu.json").read_text())
+    outcomes = {  # per task: hemidiff, act, diffusion on the same 4 seeds
+        "AlohaTransferCube-v0": ([1, 1, 1, 0], [1, 0, 0, 0], [1, 1, 1, 0]),
+        "AlohaInsertion-v0": ([1, 1, 0, 0], [0, 0, 0, 0], [0, 1, 0, 0]),
+    }
+    ledger = {"cells": {task: {m: {**summarize([bool(x) for x in o]), "per_episode": [bool(x) for x in o]}
+                               for m, o in zip(("hemidiff", "act", "diffusion"), per_method, strict=True)}
+                        for task, per_method in outcomes.items()}}
+    rows = {(r["baseline"], r["task"]): r for r in aloha.paired(ledger, protocol["tasks"])}
+    assert set(rows) == {(b, t) for b in ("act", "diffusion") for t in (*outcomes, "pooled")}
+    assert (rows["act", "AlohaTransferCube-v0"]["a_only"], rows["act", "AlohaTransferCube-v0"]["b_only"]) == (2, 0)
+    assert (rows["act", "pooled"]["a_only"], rows["act", "pooled"]["b_only"]) == (4, 0)
+    assert rows["act", "pooled"]["p_value"] == pytest.approx(2 / 16)
+    assert (rows["diffusion", "pooled"]["a_only"], rows["diffusion", "pooled"]["b_only"]) == (1, 0)
+    text = aloha.report("aloha_cpu", protocol, ledger)
+    assert "| hemidiff | 3/4 (75%" in text and "| act | pooled | 4 | 0 | 0.125 |" in text
+    assert "LeRobot's ACT checkpoint 87.6%" in text
+
+
+def test_the_seconds_per_training_step_are_read_from_lerobot_trains_last_logged_interval(tmp_path):
+    log = tmp_path / "train.log"
+    log.write_text("INFO step:10 smpl:320 loss:0.9 updt_s:1.250 data_s:0.050\nINFO step:20 smpl:640 loss:0.8 "
+                   "updt_s:1.000 data_s:0.020 smp/s:31\n")
+    assert aloha.seconds_per_step(log) == pytest.approx(1.02)
+    log.write_text("no step logged\n")
+    with pytest.raises(ValueError, match="logs no training step"):
+        aloha.seconds_per_step(log)
