@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from lerobot_hemidiff.aloha.tasks import get_task
+from lerobot_hemidiff.aloha.tasks import IMAGE_SIZE, get_task
 
 from . import provenance
 from .reproduce import cells, records
@@ -68,13 +68,17 @@ def load_protocol(name: str) -> tuple[str, dict]:
     protocol = json.loads(path.read_text())
     for task in protocol["tasks"]:
         get_task(task)
+    if tuple(protocol["demos"]["image_size"]) != IMAGE_SIZE and not protocol["eval"].get("observed_camera_only"):
+        raise SystemExit(f"benchmarks.aloha: protocol {name!r} records its demos at {protocol['demos']['image_size']}, "
+                         f"which gym-aloha renders only through benchmarks.aloha_eval: set its eval's "
+                         f"observed_camera_only to true (plain lerobot-eval observes {list(IMAGE_SIZE)})")
     return path.stem, protocol
 
 
 def demos(work: Path, protocol: dict, task: str) -> Path:
     """The task's scripted demonstrations (recorded once; a crashed recording is redone from scratch)."""
     d = protocol["demos"]
-    root = work / "data" / f"{task}_{d['episodes']}demos"
+    root = work / "data" / f"{task}_{d['episodes']}demos_{d['image_size'][0]}x{d['image_size'][1]}"
     if (root / "meta" / "info.json").exists() and (root / ".complete").exists():
         return root
     shutil.rmtree(root, ignore_errors=True)
@@ -100,6 +104,9 @@ def evaluate(work: Path, protocol: dict, method: str, task: str, checkpoint: Pat
            f"--policy.device={protocol['train']['device']}", f"--output_dir={out}"]
     if e.get("episode_length"):
         cmd.append(f"--env.episode_length={e['episode_length']}")
+    height, width = protocol["demos"]["image_size"]
+    if (height, width) != IMAGE_SIZE:  # the size the demos were recorded at (load_protocol: observed_camera_only)
+        cmd += [f"--env.observation_height={height}", f"--env.observation_width={width}"]
     span = records.Span()
     seconds = cells.run(cmd, work / "logs" / f"eval_{out.name}.log")
     info = json.loads((out / "eval_info.json").read_text())
@@ -125,11 +132,10 @@ def budget(work: Path, protocol: dict, tasks: list[str], methods: list[str], out
     work = work / "budget"
     units: dict = {"demo_episode_s": {}, "train_step_s": {}, "eval_episode_s": {}}
     for task in tasks:
-        data_log = work / "logs" / f"demos_{task}_{PROBE['demos']}demos.log"
         start = time.monotonic()
-        data = demos(work, probe, task)
+        demos(work, probe, task)
         units["demo_episode_s"][task] = round((time.monotonic() - start) / PROBE["demos"], 1)
-        print(f"aloha budget: {task} demos {units['demo_episode_s'][task]} s/episode ({data_log})", flush=True)
+        print(f"aloha budget: {task} demos {units['demo_episode_s'][task]} s/episode", flush=True)
     task = tasks[0]
     for method in methods:
         train_out = work / "train" / f"{method}__{task}"

@@ -21,7 +21,7 @@ def test_scripted_aloha_demos_train_hemidiff_and_evaluate_with_lerobots_aloha_en
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=840)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-4000:]
 
-    data = work / "data" / "AlohaTransferCube-v0_2demos"
+    data = work / "data" / "AlohaTransferCube-v0_2demos_480x640"
     info = json.loads((data / "meta" / "info.json").read_text())
     assert info["total_episodes"] == 2 and info["fps"] == 50
     assert info["features"]["observation.images.top"]["dtype"] == "video"
