@@ -14,7 +14,7 @@ from benchmarks.reproduce.stats import summarize
 
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_scripted_aloha_demos_train_hemidiff_and_evaluate_with_lerobots_aloha_env(tmp_path):
+def test_scripted_aloha_demos_train_hemidiff_and_evaluate_with_lerobots_aloha_env(tmp_path, capsys):
     work, out = tmp_path / "work", tmp_path / "results"
     cmd = [sys.executable, "-m", "benchmarks.aloha", "--protocol", "aloha_micro", "--workdir", str(work),
            "--results", str(out)]
@@ -44,8 +44,9 @@ def test_scripted_aloha_demos_train_hemidiff_and_evaluate_with_lerobots_aloha_en
     assert "| hemidiff | " in (out / "report.md").read_text()
 
     # a rerun finds every cell in the ledger and runs nothing
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert again.returncode == 0 and "aloha: AlohaTransferCube-v0 hemidiff" not in again.stdout
+    aloha.main(cmd[3:])
+    rerun = capsys.readouterr().out
+    assert rerun.startswith("# HemiDiff on LeRobot's ALOHA simulation") and "aloha: AlohaTransferCube" not in rerun
 
 
 def test_an_unknown_aloha_task_is_named(tmp_path):
