@@ -22,6 +22,15 @@ fi
 stamp=.venv/.hemidiff-installed
 want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+  # The install is about 6.5 GB (PyPI's Linux torch is a CUDA build); pip needs room for the wheels besides.
+  need_gb=10
+  for dir in .venv "${TMPDIR:-/tmp}"; do
+    free_gb=$(( $(df -Pk "$dir" | awk 'NR == 2 {print $4}') / 1048576 ))
+    if [ "$free_gb" -lt "$need_gb" ]; then
+      echo "error: $free_gb GB free on the filesystem of $dir; installing needs about $need_gb GB" >&2
+      exit 1
+    fi
+  done
   .venv/bin/python -m pip install --upgrade --quiet pip
   .venv/bin/python -m pip install --quiet -e ".[test]"
   echo "$want" > "$stamp"

@@ -1,4 +1,6 @@
+import atexit
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -8,8 +10,11 @@ import torch
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("WANDB_MODE", "disabled")
-# The fast reader's decoded video frames (lerobot_hemidiff.video_frames) go to a folder of this run, not ~/.cache.
-os.environ.setdefault("HEMIDIFF_VIDEO_FRAMES_DIR", tempfile.mkdtemp(prefix="hemidiff_video_frames_"))
+# The fast reader's decoded video frames (lerobot_hemidiff.video_frames) go to a folder of this test process, not
+# ~/.cache, removed when the process exits.
+if "HEMIDIFF_VIDEO_FRAMES_DIR" not in os.environ:
+    os.environ["HEMIDIFF_VIDEO_FRAMES_DIR"] = tempfile.mkdtemp(prefix="hemidiff_video_frames_")
+    atexit.register(shutil.rmtree, os.environ["HEMIDIFF_VIDEO_FRAMES_DIR"], ignore_errors=True)
 sys.path.insert(0, str(Path(__file__).parent / "policy"))
 torch.set_num_threads(1)
 
