@@ -22,7 +22,7 @@ from collections.abc import Callable
 from gym_aloha.tasks.sim import BimanualViperXTask
 from lerobot.envs.configs import AlohaEnv
 
-from lerobot_hemidiff.aloha.tasks import CAMERA, IMAGE_SIZE
+from lerobot_hemidiff.aloha.tasks import CAMERA, IMAGE_SIZE, task_observation
 
 SIZE_FLAGS = ("--env.observation_height", "--env.observation_width")
 """LeRobot's AlohaEnv fields that set the observed image's size."""
@@ -42,11 +42,8 @@ def observed_camera_only(size: tuple[int, int] = IMAGE_SIZE) -> Callable:
     """`BimanualViperXTask.get_observation` with only the camera `AlohaEnv` returns, rendered at `size`."""
 
     def get_observation(self: BimanualViperXTask, physics) -> collections.OrderedDict:
-        obs = collections.OrderedDict(
-            qpos=self.get_qpos(physics), qvel=self.get_qvel(physics), env_state=self.get_env_state(physics)
-        )
-        obs["images"] = {CAMERA: physics.render(height=size[0], width=size[1], camera_id=CAMERA)}
-        return obs
+        top = physics.render(height=size[0], width=size[1], camera_id=CAMERA)
+        return task_observation(self, physics, {CAMERA: top})
 
     return get_observation
 

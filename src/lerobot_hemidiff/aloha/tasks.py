@@ -99,6 +99,15 @@ def render_top(env, height: int = IMAGE_SIZE[0], width: int = IMAGE_SIZE[1]) -> 
     return physics_of(env).render(height=height, width=width, camera_id=CAMERA)
 
 
+def task_observation(task, physics, images: dict[str, np.ndarray]) -> collections.OrderedDict:
+    """What gym-aloha's ``BimanualViperXTask.get_observation`` returns (``qpos``, ``qvel``, ``env_state``, then
+    ``images``), with ``images`` in place of its three camera renders."""
+    obs = collections.OrderedDict(qpos=task.get_qpos(physics), qvel=task.get_qvel(physics),
+                                  env_state=task.get_env_state(physics))
+    obs["images"] = images
+    return obs
+
+
 @contextmanager
 def without_rendering(env) -> Iterator[None]:
     """Inside, the env's ``reset``/``step`` render no camera (``obs["pixels"]["top"]`` is empty); all else is the
@@ -106,14 +115,7 @@ def without_rendering(env) -> Iterator[None]:
     task = env.unwrapped._env.task
     if "get_observation" in vars(task):
         raise RuntimeError("without_rendering() is already active on this env")
-
-    def state_only(phys) -> dict:
-        obs = collections.OrderedDict(qpos=task.get_qpos(phys), qvel=task.get_qvel(phys),
-                                      env_state=task.get_env_state(phys))
-        obs["images"] = {CAMERA: np.zeros((0, 0, 3), dtype=np.uint8)}
-        return obs
-
-    task.get_observation = state_only
+    task.get_observation = lambda physics: task_observation(task, physics, {CAMERA: np.zeros((0, 0, 3), np.uint8)})
     try:
         yield
     finally:
