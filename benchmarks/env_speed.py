@@ -10,7 +10,8 @@ physics steps each); the time per ``env.step`` is split into the observation (``
 rest (physics, control ramp, task evaluation). Wall time and this process's CPU time (all its threads, the
 software renderer's included) are both reported: on a shared machine the wall time grows with the load of other
 processes, the CPU time much less. Then ``hemidiff-demos`` records ``--demo-episodes`` episodes per
-configuration into a temporary dataset: episodes per minute (expert + env + writing the LeRobot dataset). Writes
+configuration into a temporary dataset: episodes per minute (expert + env + writing the LeRobot dataset). The
+machine's fp32 matmul rate, measured first, goes into the settings as the run's speed reference. Writes
 ``benchmarks/results/env_speed/`` (``results.json``, ``report.md``).
 """
 
@@ -28,6 +29,7 @@ import numpy as np
 from gym_bimanual.scripted import make_expert
 
 from benchmarks import schema
+from benchmarks.training_speed import matmul_gflops
 
 SUITE = "env_speed"
 TITLE = "gym_bimanual env speed (LiftTray-v0, 10 Hz control, 3 cameras at 96x128, 512 points)"
@@ -115,6 +117,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--demo-episodes", type=int, default=3, help="hemidiff-demos episodes per configuration")
     parser.add_argument("--only", default="", help="regex: measure only the configurations whose name matches")
     args, run = schema.start(parser, SUITE, argv)
+    gflops = matmul_gflops()  # the day's speed reference, measured before the configurations
     rows = []
     for name, modalities in CONFIGS.items():
         if not re.search(args.only, name):
@@ -123,7 +126,7 @@ def main(argv: list[str] | None = None) -> None:
         row.update(demo_rate(modalities, args.demo_episodes))
         rows.append(row)
         print(json.dumps(row), flush=True)
-    settings = {"steps": args.steps, "demo_episodes": args.demo_episodes}
+    settings = {"steps": args.steps, "demo_episodes": args.demo_episodes, "matmul_gflops": round(gflops, 1)}
     schema.merge(args.results, SUITE, TITLE, section(rows, run.finish(), settings))
 
 
