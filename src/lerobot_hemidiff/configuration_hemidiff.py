@@ -17,7 +17,15 @@ from lerobot.optim import AdamWConfig, DiffuserSchedulerConfig
 from lerobot.utils.constants import ACTION, OBS_STATE
 
 from .corruptions import CORRUPTIONS, check_corruptions, keys_by_modality
-from .modalities import MODALITIES, check_feature_shape, expected_key, modality_keys, modality_of_key, sensor_modalities
+from .modalities import (
+    MODALITIES,
+    check_feature_shape,
+    expected_key,
+    key_modality,
+    modality_keys,
+    sensor_modalities,
+    table_row,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -100,7 +108,7 @@ class ExpertSpec:
             ("point_hidden_dims", len(self.point_hidden_dims) >= 1 and min(self.point_hidden_dims) >= 1,
              "a non-empty list of widths >= 1"),
             ("point_channels", self.point_channels in POINT_CHANNELS
-             and (self.modality != "semantic" or self.point_channels == "all"),
+             and (not table_row(self.modality).keeps_all_channels or self.point_channels == "all"),
              f"one of {POINT_CHANNELS} ('all' for a semantic expert: its feature channels are the modality)"),
             ("workspace_box", box is None or (len(box) == 2 and all(len(corner) == 3 for corner in box)
                                               and all(low < high for low, high in zip(*box, strict=True))),
@@ -413,7 +421,7 @@ class HemiDiffConfig(PreTrainedConfig):
         if self.feature_concat:
             keys = modality_keys("concat", self.input_features)
             return [ExpertSpec(name="concat", modality="concat", input_keys=keys)]
-        missing = [m for m in self.modalities if m != "state" and not modality_keys(m, self.input_features)]
+        missing = [m for m in self.modalities if table_row(m).reads_keys and not modality_keys(m, self.input_features)]
         if missing:
             raise ValueError(f"`modalities` requests {missing}, which the dataset lacks: {self._describe_inputs()}.")
         wanted = self.modalities or sensor_modalities(self.input_features)
@@ -437,7 +445,8 @@ class HemiDiffConfig(PreTrainedConfig):
             )
         self._validate_arm_dims()
         self._validate_coordination_dims()
-        if self.feature_concat and self.experts and any(s.modality != "concat" for s in self.experts):
+        if self.feature_concat and self.experts and any(not table_row(s.modality).combines_sensors
+                                                         for s in self.experts):
             raise ValueError("`feature_concat=true` builds one concat expert: leave `experts` empty.")
         if not self.experts:
             self.experts = self.derive_experts()
@@ -501,7 +510,7 @@ class HemiDiffConfig(PreTrainedConfig):
     def _validate_expert(self, spec: ExpertSpec) -> None:
         features = self.input_features or {}
         _check_modality(spec)
-        if spec.modality == "state":
+        if not table_row(spec.modality).reads_keys:
             spec.input_keys = []
             return
         if not spec.input_keys:
@@ -514,9 +523,8 @@ class HemiDiffConfig(PreTrainedConfig):
         for key in spec.input_keys:
             if key not in features:
                 raise ValueError(f"Expert {spec.name!r}: missing observation key {key!r}; {self._describe_inputs()}.")
-            modality = spec.modality if spec.modality != "concat" else modality_of_key(key, features)
-            check_feature_shape(key, features[key], modality)
-        if spec.modality == "rgb":
+            check_feature_shape(key, features[key], key_modality(spec.modality, key, features))
+        if table_row(spec.modality).visual:
             shapes = {tuple(features[k].shape) for k in spec.input_keys}
             if len(shapes) > 1:
                 raise ValueError(f"Expert {spec.name!r}: all cameras must share one shape, got {sorted(shapes)}.")

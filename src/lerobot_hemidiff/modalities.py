@@ -15,17 +15,20 @@ __all__ = [
     "DEFAULT_MODALITY_KEYS",
     "MODALITIES",
     "SENSOR_MODALITIES",
+    "Modality",
     "check_feature_shape",
     "expected_key",
+    "key_modality",
     "modality_keys",
     "modality_of_key",
     "sensor_modalities",
+    "table_row",
 ]
 
 
 @dataclass(frozen=True)
-class _Modality:
-    """One expert modality."""
+class Modality:
+    """One expert modality: one row of the table."""
 
     name: str
     sensor: bool
@@ -35,13 +38,22 @@ class _Modality:
     visual: bool = False
     """Reads every VISUAL feature (`observation.images.*`)."""
     combines_sensors: bool = False
-    """Reads the keys of every sensor modality (the Feature Concat expert)."""
+    """Reads the keys of every sensor modality, each encoded as its own modality's, and zero-fills a missing one
+    (the Feature Concat expert)."""
+    keeps_all_channels: bool = False
+    """A point set whose channels beyond xyz are what it senses: its encoder keeps every channel, so
+    `point_channels` must be `all` (semantic point features)."""
     what: str = ""
     """What one key holds, for the shape error (e.g. "Point cloud")."""
     shape: str = ""
     """The shape a key must have, in words."""
     fits: Callable[[tuple[int, ...]], bool] | None = None
     """Whether a key's feature shape fits; None: no shape of its own."""
+
+    @property
+    def reads_keys(self) -> bool:
+        """Reads observation keys besides `observation.state` (its own, or every sensor's); False for `state`."""
+        return self.sensor or self.combines_sensors
 
     def reads(self, key: str, feature: PolicyFeature) -> bool:
         """Whether the observation `key` belongs to this modality."""
@@ -51,16 +63,16 @@ class _Modality:
 _TABLE = {
     m.name: m
     for m in (
-        _Modality("rgb", sensor=True, visual=True, what="Image", shape="(3, H, W)",
-                  fits=lambda s: len(s) == 3 and s[0] == 3),
-        _Modality("pointcloud", sensor=True, key="observation.pointcloud", what="Point cloud", shape="(N, 3 + C)",
-                  fits=lambda s: len(s) == 2 and s[1] >= 3),
-        _Modality("semantic", sensor=True, key="observation.semantic", what="Semantic point features",
-                  shape="(N, 3 + K) with K >= 1", fits=lambda s: len(s) == 2 and s[1] >= 4),
-        _Modality("tactile", sensor=True, key="observation.tactile", what="Tactile",
-                  shape="(H, W, pads) (channels last)", fits=lambda s: len(s) == 3),
-        _Modality("state", sensor=False),
-        _Modality("concat", sensor=False, combines_sensors=True),
+        Modality("rgb", sensor=True, visual=True, what="Image", shape="(3, H, W)",
+                 fits=lambda s: len(s) == 3 and s[0] == 3),
+        Modality("pointcloud", sensor=True, key="observation.pointcloud", what="Point cloud", shape="(N, 3 + C)",
+                 fits=lambda s: len(s) == 2 and s[1] >= 3),
+        Modality("semantic", sensor=True, key="observation.semantic", what="Semantic point features",
+                 shape="(N, 3 + K) with K >= 1", fits=lambda s: len(s) == 2 and s[1] >= 4, keeps_all_channels=True),
+        Modality("tactile", sensor=True, key="observation.tactile", what="Tactile",
+                 shape="(H, W, pads) (channels last)", fits=lambda s: len(s) == 3),
+        Modality("state", sensor=False),
+        Modality("concat", sensor=False, combines_sensors=True),
     )
 }
 
@@ -72,6 +84,13 @@ SENSOR_MODALITIES = tuple(m.name for m in _TABLE.values() if m.sensor)
 
 DEFAULT_MODALITY_KEYS = {m.name: m.key for m in _TABLE.values() if m.key is not None}
 """Default observation key of each non-image modality (`rgb` reads every VISUAL feature, `observation.images.*`)."""
+
+
+def table_row(name: str) -> Modality:
+    """The table row of the modality `name`; a ValueError naming the known ones for any other name."""
+    if name not in _TABLE:
+        raise ValueError(f"Unknown modality {name!r}; known: {MODALITIES}.")
+    return _TABLE[name]
 
 
 def modality_keys(modality: str, input_features: dict[str, PolicyFeature] | None) -> list[str]:
@@ -94,6 +113,12 @@ def modality_of_key(key: str, features: dict[str, PolicyFeature]) -> str:
         if _TABLE[modality].reads(key, features[key]):
             return modality
     raise ValueError(f"Cannot tell the modality of observation key {key!r}; name it in an expert spec.")
+
+
+def key_modality(modality: str, key: str, features: dict[str, PolicyFeature]) -> str:
+    """The sensor modality whose shape and encoder apply to `key` in an expert of `modality`: `modality` itself, or
+    for one that combines sensors (concat) the key's own."""
+    return modality_of_key(key, features) if _TABLE[modality].combines_sensors else modality
 
 
 def expected_key(modality: str) -> str:

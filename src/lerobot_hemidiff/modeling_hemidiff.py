@@ -33,7 +33,8 @@ from .ema import ema_decay, ema_update
 from .experts import ModalityExpert
 from .experts.conditioning import use_dataset_stats
 from .experts.ensemble import ExpertEnsemble
-from .processor_hemidiff import guard_stats
+from .modalities import table_row
+from .normalization import guard_stats
 from .router import Router
 from .sampling import Guide, make_noise_scheduler, reverse_diffusion
 
@@ -286,7 +287,8 @@ class HemiDiffPolicy(PreTrainedPolicy):
                                  f"got {batch[key].dtype}.")
         _check_finite_state(batch[OBS_STATE])
         experts = self.config.experts
-        if not any(spec.modality == "concat" or all(k in batch for k in spec.input_keys) for spec in experts):
+        if not any(table_row(spec.modality).combines_sensors or all(k in batch for k in spec.input_keys)
+                   for spec in experts):
             missing = sorted({k for spec in experts for k in spec.input_keys if k not in batch})
             raise ValueError(f"missing observation key(s) {missing} that every expert needs (experts "
                              f"{self.expert_names}); the env gives {sorted(batch)}.")

@@ -19,8 +19,8 @@ from torch import Tensor, nn
 
 from ..configuration_hemidiff import ExpertSpec, HemiDiffConfig
 from ..encoders import PointCloudEncoder, PointSampler, RgbEncoder, TactileEncoder
-from ..modalities import SENSOR_MODALITIES, modality_of_key
-from ..processor_hemidiff import RawUnits, guard_stats
+from ..modalities import SENSOR_MODALITIES, key_modality, table_row
+from ..normalization import RawUnits, guard_stats
 
 
 Builder = Callable[[list[str], tuple[int, ...], ExpertSpec, HemiDiffConfig], nn.Module]
@@ -52,9 +52,10 @@ def _rgb_encoder(keys: list[str], shape: tuple[int, ...], spec: ExpertSpec, conf
     )
 
 
-def _point_encoder(chooses_channels: bool) -> Builder:
-    """The builder of the DP3 encoder of a point-cloud key, its sampler set from the spec; `chooses_channels`: the
-    spec's `point_channels` applies (a point cloud), else every channel is kept (semantic features)."""
+def _point_encoder(modality: str) -> Builder:
+    """The builder of the DP3 encoder of a point-set key of `modality`, its sampler set from the spec: the spec's
+    `point_channels` applies unless the modality keeps all its channels (semantic features)."""
+    chooses_channels = not table_row(modality).keeps_all_channels
 
     def build(keys: list[str], shape: tuple[int, ...], spec: ExpertSpec, config: HemiDiffConfig) -> nn.Module:
         sampler = PointSampler(
@@ -80,8 +81,8 @@ def _tactile_encoder(keys: list[str], shape: tuple[int, ...], spec: ExpertSpec, 
 
 ENCODERS = {
     "rgb": EncoderKind(_rgb_encoder, stacks_keys=True),
-    "pointcloud": EncoderKind(_point_encoder(chooses_channels=True)),
-    "semantic": EncoderKind(_point_encoder(chooses_channels=False)),
+    "pointcloud": EncoderKind(_point_encoder("pointcloud")),
+    "semantic": EncoderKind(_point_encoder("semantic")),
     "tactile": EncoderKind(_tactile_encoder),
 }
 """The encoder of each sensor modality (`state` reads no key; `concat` encodes each key by its own modality)."""
@@ -95,12 +96,12 @@ class ConditionEncoder(nn.Module):
     def __init__(self, spec: ExpertSpec, config: HemiDiffConfig):
         super().__init__()
         features = config.input_features
-        self.zero_fill = spec.modality == "concat"
+        self.zero_fill = table_row(spec.modality).combines_sensors
         self.n_obs_steps = config.n_obs_steps
         groups: dict[str, list[str]] = {}
         self.group_modality: dict[str, str] = {}
         for key in spec.input_keys:
-            modality = modality_of_key(key, features) if self.zero_fill else spec.modality
+            modality = key_modality(spec.modality, key, features)
             group = modality if ENCODERS[modality].stacks_keys else key
             groups.setdefault(group, []).append(key)
             self.group_modality[group] = modality

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from lerobot_hemidiff.modalities import table_row
+
 BIN = Path(sys.executable).parent
 CONFIG_FILES = ("train.json", "eval.json")
 """The main job's config files: lerobot-train's and lerobot-eval's `--config_path`."""
@@ -90,7 +92,7 @@ class MainJob:
             difficulty_text(env.get("difficulty", "easy")) if self.task == env["task"] else "easy")
         self.policy_modalities = (["state"] if options.modalities == ["state"]
                                   else options.modalities or policy["modalities"])
-        self.modalities = [m for m in self.policy_modalities if m != "state"]
+        self.modalities = [m for m in self.policy_modalities if table_row(m).reads_keys]
         self.num_points = options.num_points or env.get("num_points")
         self.cameras, self.image_size = env.get("cameras"), env.get("image_size")
         box = options.workspace_box
