@@ -27,7 +27,7 @@ from torch import Tensor
 from torchvision.transforms import v2
 
 from .modalities import SENSOR_MODALITIES, modality_of_key
-from .processor_hemidiff import RawUnits
+from .normalization import RawUnits
 
 POINT_DROP_FRACTION = (0.3, 0.7)
 """Range of the fraction of a cloud's points dropped by `*_dropout`."""

@@ -4,10 +4,8 @@ import pytest
 import torch
 from helpers import tiny_config
 
-from lerobot_hemidiff.processor_hemidiff import (
-    guard_stats,
-    make_hemidiff_pre_post_processors,
-)
+from lerobot_hemidiff.normalization import guard_stats
+from lerobot_hemidiff.processor_hemidiff import make_hemidiff_pre_post_processors
 
 
 def stats():

@@ -40,7 +40,7 @@ from torch import Tensor
 
 from lerobot_hemidiff.configuration_hemidiff import ROUTER_MODES, ExpertSpec, HemiDiffConfig
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy, check_state_dict
-from lerobot_hemidiff.processor_hemidiff import guard_stats
+from lerobot_hemidiff.normalization import guard_stats
 
 logger = logging.getLogger(__name__)
 
