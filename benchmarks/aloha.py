@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from lerobot_hemidiff.aloha.tasks import IMAGE_SIZE, get_task
+from lerobot_hemidiff.aloha.tasks import IMAGE_SIZE, get_task, size_flags
 
 from . import provenance
 from .reproduce import cells, records
@@ -106,7 +106,7 @@ def evaluate(work: Path, protocol: dict, method: str, task: str, checkpoint: Pat
         cmd.append(f"--env.episode_length={e['episode_length']}")
     height, width = protocol["demos"]["image_size"]
     if (height, width) != IMAGE_SIZE:  # the size the demos were recorded at (load_protocol: observed_camera_only)
-        cmd += [f"--env.observation_height={height}", f"--env.observation_width={width}"]
+        cmd += size_flags(height, width)
     span = records.Span()
     seconds = cells.run(cmd, work / "logs" / f"eval_{out.name}.log")
     info = json.loads((out / "eval_info.json").read_text())

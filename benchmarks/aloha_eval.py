@@ -22,14 +22,11 @@ from collections.abc import Callable
 from gym_aloha.tasks.sim import BimanualViperXTask
 from lerobot.envs.configs import AlohaEnv
 
-from lerobot_hemidiff.aloha.tasks import CAMERA, IMAGE_SIZE, task_observation
-
-SIZE_FLAGS = ("--env.observation_height", "--env.observation_width")
-"""LeRobot's AlohaEnv fields that set the observed image's size."""
+from lerobot_hemidiff.aloha.tasks import CAMERA, IMAGE_SIZE, SIZE_FLAGS, task_observation
 
 
 def observation_size(argv: list[str]) -> tuple[int, int]:
-    """(height, width) that `argv`'s `--env.observation_height=H --env.observation_width=W` ask for; 480x640."""
+    """(height, width) that `argv`'s `SIZE_FLAGS` (`--env.observation_height=H`, `..._width=W`) ask for; 480x640."""
     size = list(IMAGE_SIZE)
     for arg in argv:
         flag, _, value = arg.partition("=")

@@ -16,9 +16,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-SENSORS = ("rgb", "pointcloud", "semantic", "tactile")
-"""Sensor modalities a HemiDiff-family multimodal method may use (the robot state is always an input); a protocol
-picks its subset under `sensors.modalities`."""
+from lerobot_hemidiff.modalities import SENSOR_MODALITIES
 
 
 @dataclass(frozen=True)
@@ -62,7 +60,7 @@ METHODS: dict[str, Method] = {
     "diffusion": Method("DP (LeRobot diffusion, RGB)", "diffusion", modalities=("rgb",)),
     "act": Method("ACT (LeRobot, RGB)", "act", modalities=("rgb",)),
     "vqbet": Method("VQ-BeT (LeRobot, RGB)", "vqbet", modalities=("rgb",)),
-    **{f"expert_{m}": _single_expert(m) for m in SENSORS},
+    **{f"expert_{m}": _single_expert(m) for m in SENSOR_MODALITIES},
     "feature_concat": Method(
         "Feature Concat", "hemidiff", ("--policy.modalities={modalities}", "--policy.feature_concat=true")
     ),
@@ -81,7 +79,7 @@ METHODS: dict[str, Method] = {
 """Method name (as on the command line) -> definition; the order is the tables' row order. Feature Concat is
 evaluated without coordination guidance, as the paper's baseline."""
 
-SINGLE_EXPERTS = tuple(f"expert_{m}" for m in SENSORS)
+SINGLE_EXPERTS = tuple(f"expert_{m}" for m in SENSOR_MODALITIES)
 """The single-modality rows the 'best single expert' target compares with."""
 
 

@@ -59,6 +59,7 @@ def test_the_observation_size_of_lerobots_config_reaches_gym_aloha(monkeypatch, 
     argv = ["--env.type=aloha", "--env.observation_height=120", "--env.observation_width=160", "--eval.n_episodes=1"]
     size = aloha_eval.observation_size(argv)
     assert size == (120, 160) and aloha_eval.observation_size(["--env.type=aloha"]) == tasks.IMAGE_SIZE
+    assert aloha_eval.observation_size(tasks.size_flags(120, 160)) == size  # what benchmarks.aloha passes
     monkeypatch.setattr(BimanualViperXTask, "get_observation", aloha_eval.observed_camera_only(size))
     monkeypatch.setattr(AlohaEnv, "gym_kwargs", aloha_eval.with_observation_size(AlohaEnv.gym_kwargs))
     config = AlohaEnv(task=TASK, observation_height=120, observation_width=160)

@@ -32,6 +32,13 @@ CAMERA = "top"
 """The camera LeRobot's ALOHA env observes (``observation.images.top``)."""
 IMAGE_SIZE = (AlohaEnv.observation_height, AlohaEnv.observation_width)
 """(height, width) of gym-aloha's observed image, 480x640."""
+SIZE_FLAGS = ("--env.observation_height", "--env.observation_width")
+"""The ``lerobot-eval`` flags of LeRobot's ``AlohaEnv`` fields that set the observed image's (height, width)."""
+
+
+def size_flags(height: int, width: int) -> list[str]:
+    """``lerobot-eval`` arguments asking LeRobot's ``AlohaEnv`` for an observed image of ``height`` x ``width``."""
+    return [f"{flag}={value}" for flag, value in zip(SIZE_FLAGS, (height, width), strict=True)]
 
 
 @dataclass(frozen=True)
