@@ -64,9 +64,25 @@ def cpu() -> dict:
     return {"model": model, "cores": os.cpu_count(), "arch": platform.machine()}
 
 
+def shell_join(words: list[str]) -> str:
+    """`words` as one shell command, each word quoted as `shlex.quote` quotes it, except that a word holding a single
+    quote and nothing special inside double quotes is double-quoted (`"run 12's"`, not `'run 12'"'"'s'`)."""
+    return " ".join(f'"{w}"' if "'" in w and not set(w) & set('"\\$`!') else shlex.quote(w) for w in words)
+
+
+def readable_command(command: str) -> str:
+    """A recorded command with its words quoted as `shell_join` quotes them; one that `shlex.join` did not write
+    (typed by hand, or not shell words at all) as it is."""
+    try:
+        words = shlex.split(command)
+    except ValueError:
+        return command
+    return shell_join(words) if shlex.join(words) == command else command
+
+
 def command_line(module: str, argv: list[str]) -> str:
     """The command that reproduces a run of `benchmarks/<module>.py` from the repository root."""
-    return shlex.join(["python", "-m", f"benchmarks.{module}", *argv])
+    return shell_join(["python", "-m", f"benchmarks.{module}", *argv])
 
 
 @dataclass

@@ -83,7 +83,8 @@ def table(sec: dict, keys: list[str] | None = None) -> str:
 
 def provenance_line(prov: dict) -> str:
     """One sentence: command, commit, CPU, load, duration (whatever the record holds)."""
-    parts = [f"Command: `{prov['command']}`" if prov.get("command") else "Command: not recorded"]
+    parts = [f"Command: `{provenance.readable_command(prov['command'])}`" if prov.get("command")
+             else "Command: not recorded"]
     if prov.get("git_commit"):
         parts[0] += f" at commit {prov['git_commit']}" + (" with uncommitted changes" if prov.get("git_dirty") else "")
     if prov.get("cpu"):

@@ -1,8 +1,10 @@
-"""The result tables of README.md, docs/ and benchmarks/README.md are what benchmarks/results/ renders; every result
-file is in the shared schema; benchmark code never writes to git."""
+"""The result tables and values of README.md, docs/ and benchmarks/README.md are what benchmarks/results/ renders;
+every other figure quoted beside a results or protocol file is in that file; every result file is in the shared
+schema; benchmark code never writes to git; the README fits a newcomer's first read."""
 
 import json
 import re
+import shlex
 import shutil
 import sys
 from pathlib import Path
@@ -12,7 +14,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks import render_docs, schema
+from benchmarks import provenance, render_docs, schema
 
 
 def test_documents_match_the_results():
@@ -35,7 +37,7 @@ def test_a_changed_result_makes_the_documents_stale(tmp_path):
     res = json.loads(path.read_text())
     res["sections"][0]["rows"][0]["successes"] -= 1
     path.write_text(json.dumps(res))
-    assert "README.md" in render_docs.stale(results)
+    assert "docs/results.md" in render_docs.stale(results)
 
 
 @pytest.mark.parametrize("suite", render_docs.SUITES)
@@ -64,3 +66,94 @@ def test_cells_render_missing_values_as_a_dash():
     assert schema.cell({"x": 1.25, "y": 0.5}, col) == "1.2 (0.50)"
     assert schema.cell({"x": 1.25, "y": None}, col) == "-"
     assert schema.cell({"x": 1.25}, col) == "-"
+
+
+def test_an_inline_value_and_a_row_selection_render_from_the_results():
+    row = render_docs.labelled(schema.get_section(schema.load("quickstart"), "runs"), "12", "test")
+    assert row["label"].startswith("12: ")
+    assert render_docs.value("quickstart/runs@12 {success_count}/{episodes}", schema.RESULTS) == (
+        f"{row['success_count']}/{row['episodes']}")
+    assert render_docs.value("reproduce/cpu/success@[HemiDiff (full)] {t0:.0f}", schema.RESULTS) == "84"
+    stale = "<!-- value:quickstart/runs@12 {success_count}/{episodes} -->18/20<!-- /value -->"
+    assert render_docs.render(stale, render_docs.ROOT / "README.md") == stale.replace("18/20", "17/20")
+
+
+def test_a_recorded_command_reads_without_nested_quotes():
+    words = ["python", "-m", "benchmarks.quickstart_record", "--label", "run 12's checkpoint", "--x", '{"a": 1}']
+    joined = provenance.shell_join(words)
+    assert joined == """python -m benchmarks.quickstart_record --label "run 12's checkpoint" --x '{"a": 1}'"""
+    assert shlex.split(joined) == words
+    assert provenance.readable_command(shlex.join(words)) == joined
+    assert provenance.readable_command("python x.py policy ... (6 invocations, the settings' commands)") == (
+        "python x.py policy ... (6 invocations, the settings' commands)")  # not shell words: as recorded
+
+
+CITED = re.compile(r"benchmarks/(?:results|protocols)/[\w./-]*")
+"""A results or protocol file (or folder) that a paragraph names."""
+NUMBER = re.compile(r"(?<![\w.\-/])(\d{1,3}(?:,\d{3})+|\d+)(?:\.(\d+))?(?!\w)")
+SCALES = (1, 100, 1000, 1e-3, 1 / 60, 1 / 3600)
+"""A figure may quote a file's value in other units: per cent of a fraction, ms of s, s of ms, minutes or hours of s."""
+NOT_IN_A_FILE = {
+    ("docs/aloha.md", "0.92"): "arithmetic: a 480x640 RGB frame is 921,600 bytes",
+    ("docs/teleoperation.md", "25"): "arithmetic: 46x34 patches against 9x7",
+    ("docs/performance.md", "2.15"): "a cProfile run by hand, which wrote no results file",
+}
+"""Figures quoted beside a results file that are not measured values of it, and why."""
+
+
+def paragraphs(text: str) -> list[str]:
+    """The paragraphs and list items of a Markdown document, generated blocks, values and code left out."""
+    text = re.sub(r"<!-- results:.*?<!-- /results -->|<!-- value:.*?<!-- /value -->|```.*?```", "", text,
+                  flags=re.DOTALL)
+    return re.split(r"\n\s*\n|\n(?=- )", text)
+
+
+def file_values(cited: str) -> set[float]:
+    """Every number in the cited protocol file, or in the files of the cited results folder (for a results file, its
+    folder: a suite's report, data and plots are one record)."""
+    path = ROOT / cited.rstrip("/.")
+    while not path.exists() or (path.is_file() and "results" in path.parts):
+        path = path.parent
+    files = [path] if path.is_file() else [f for f in path.rglob("*") if f.suffix in (".json", ".md")]
+    text = " ".join(f.read_text() for f in files).replace(",", "")
+    return {float(m) for m in re.findall(r"-?\d+(?:\.\d+)?(?:e-?\d+)?", text)}
+
+
+def figures_not_in_their_files(text: str, document: str) -> list[str]:
+    """Each figure of a paragraph that names results or protocol files, that none of those files holds (at the
+    figure's precision, in one of `SCALES`)."""
+    missing = []
+    for para in paragraphs(text):
+        cited = CITED.findall(para)
+        if not cited:
+            continue
+        values = set().union(*(file_values(c) for c in cited))
+        for m in NUMBER.finditer(para):
+            digits = len(m[2] or "")
+            figure = float(m[1].replace(",", "") + (f".{m[2]}" if m[2] else ""))
+            if (document, m[0]) in NOT_IN_A_FILE:
+                continue
+            if not any(round(v * s, digits) == figure for v in values for s in SCALES):
+                missing.append(f"{document}: {m[0]} (beside {sorted(set(cited))})")
+    return missing
+
+
+def test_every_figure_quoted_beside_a_results_file_is_in_that_file():
+    missing = [f for doc in render_docs.documents()
+               for f in figures_not_in_their_files(doc.read_text(), str(doc.relative_to(ROOT)))]
+    assert missing == [], "quote the results file's figure, or render it (benchmarks.render_docs)"
+    assert all(figure in (ROOT / doc).read_text() for doc, figure in NOT_IN_A_FILE)
+
+
+def test_a_figure_that_disagrees_with_its_results_file_is_named():
+    stale = "Two cameras at 96x128 cost 0.61 ms a sample against 10.9 ms (benchmarks/results/data_loading/)."
+    assert figures_not_in_their_files(stale, "x.md") == [
+        "x.md: 0.61 (beside ['benchmarks/results/data_loading/'])", "x.md: 10.9 (beside ['benchmarks/results/data_loading/'])"]
+    assert figures_not_in_their_files(stale.replace("0.61", "0.56").replace("10.9", "11.2"), "x.md") == []
+
+
+def test_the_readme_fits_a_first_read():
+    lines = (ROOT / "README.md").read_text().splitlines()
+    assert len(lines) <= 200
+    long = [n for n, line in enumerate(lines, 1) if len(line) > 120 and not line.startswith("|") and "](" not in line]
+    assert long == [], f"README.md lines over 120 characters: {long}"
