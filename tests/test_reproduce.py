@@ -284,6 +284,16 @@ def test_report_names_every_training_corruption_and_the_perturbations_no_trainin
         same_kind_corruptions({"smoke": {}}, corruptions)
 
 
+def test_the_robustness_docs_table_is_methods_same_kind_corruptions():
+    text = (ROOT / "docs" / "robustness.md").read_text()
+    header = "| env perturbation | what it does | training corruptions of the same kind | how they differ |"
+    rows = text.split(header + "\n|---|---|---|---|\n", 1)[1].split("\n\n", 1)[0].splitlines()
+    cells = [[c.strip() for c in row.strip("|").split(" | ")] for row in rows]
+    tabled = {kind.strip("`"): () if same == "none" else tuple(c.strip("`") for c in same.split(", "))
+              for kind, _, same, _ in cells}
+    assert list(tabled.items()) == list(SAME_KIND_CORRUPTIONS.items())
+
+
 def test_router_weights_under_each_perturbation_are_tabled():
     results = _synthetic({"hemidiff": 0.5}, {})
     weights = {"left": {"rgb": 0.7, "tactile": 0.3}, "right": {"rgb": 0.4, "tactile": 0.6}}
