@@ -3,6 +3,11 @@
 `FakeDynamixelPort(models)` opens a pty; `port.path` is the serial device to give `DynamixelMotorsBus`. A thread
 answers PING, READ, WRITE, SYNC_READ and SYNC_WRITE from per-servo control tables (bytearrays). The CRC comes from
 dynamixel-sdk itself.
+
+dynamixel-sdk waits for a reply `2 * port_handler.LATENCY_TIMER + 2` ms (34 ms: a USB adapter's latency timer);
+a fake answers from a Python thread, which can miss that when other threads of the test process or other processes
+hold the GIL or both cores. `allow_for_a_loaded_machine(monkeypatch)` raises the allowance to `FAKE_LATENCY_TIMER_MS`
+for the test's duration: a reply is still read as soon as it is whole, so only a late reply waits longer.
 """
 
 import os
@@ -10,6 +15,7 @@ import select
 import threading
 import tty
 
+from dynamixel_sdk import port_handler
 from dynamixel_sdk.protocol2_packet_handler import Protocol2PacketHandler
 from lerobot.motors.dynamixel.tables import MODEL_CONTROL_TABLE, MODEL_NUMBER_TABLE
 
@@ -17,6 +23,13 @@ HEADER = bytes([0xFF, 0xFF, 0xFD, 0x00])
 BROADCAST_ID = 0xFE
 PING, READ, WRITE, SYNC_READ, SYNC_WRITE, STATUS = 0x01, 0x02, 0x03, 0x82, 0x83, 0x55
 _crc = Protocol2PacketHandler().updateCRC
+FAKE_LATENCY_TIMER_MS = 1000
+"""The latency allowance for fake ports: a packet times out after about 2 s instead of 34 ms."""
+
+
+def allow_for_a_loaded_machine(monkeypatch) -> None:
+    """Give the fake's thread `FAKE_LATENCY_TIMER_MS` to answer, however busy the machine (see the module's doc)."""
+    monkeypatch.setattr(port_handler, "LATENCY_TIMER", FAKE_LATENCY_TIMER_MS)
 
 
 def _unstuff(payload: bytes) -> bytes:

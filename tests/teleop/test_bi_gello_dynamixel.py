@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("dynamixel_sdk")
 
-from fake_dynamixel import FakeDynamixelPort
+from fake_dynamixel import FakeDynamixelPort, allow_for_a_loaded_machine
 from gym_bimanual.robot import HOME_QPOS  # the follower's reset pose
 
 from lerobot_hemidiff.teleop import (
@@ -29,7 +29,8 @@ BUILDS = {  # how each fake leader is "assembled": the calibration must find the
 
 
 @pytest.fixture
-def ports():
+def ports(monkeypatch):
+    allow_for_a_loaded_machine(monkeypatch)
     made = {side: FakeDynamixelPort({i: "xl330-m288" for i in range(1, 8)}) for side in BUILDS}
     yield made
     for port in made.values():
