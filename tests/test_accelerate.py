@@ -7,10 +7,10 @@ On CPU, `accelerate launch --cpu --num_processes 2` starts ONE process (its simp
 
 import os
 import re
-import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import pytest
 from tiny_dataset import write_tiny_dataset
 
@@ -19,7 +19,7 @@ ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled", "OMP_NUM_T
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(660)  # above its CLI run's own limit
+@pytest.mark.timeout(300)  # above its CLI run's own limit
 def test_two_process_cpu_accelerate_launch_trains_hemidiff_and_saves_a_checkpoint(tmp_path):
     root = write_tiny_dataset(tmp_path / "data")
     out_dir = tmp_path / "train"
@@ -32,7 +32,7 @@ def test_two_process_cpu_accelerate_launch_trains_hemidiff_and_saves_a_checkpoin
         "--steps=2", "--batch_size=2", "--num_workers=0", "--save_freq=2", "--log_freq=1",
         f"--output_dir={out_dir}", "--wandb.enable=false",
     ]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600, check=False)
+    result = bounded.run(cmd, env=ENV, timeout=240)
     log = result.stdout + result.stderr
     assert result.returncode == 0, log[-3000:]
     batch = re.search(r"effective batch size: (\d+)", log)

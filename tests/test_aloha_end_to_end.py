@@ -3,9 +3,9 @@
 `--env.type=aloha`."""
 
 import json
-import subprocess
 import sys
 
+import bounded
 import pytest
 
 from benchmarks import aloha
@@ -13,12 +13,12 @@ from benchmarks.reproduce.stats import summarize
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)
+@pytest.mark.timeout(660)  # above its CLI run's own limit
 def test_scripted_aloha_demos_train_hemidiff_and_evaluate_with_lerobots_aloha_env(tmp_path, capsys):
     work, out = tmp_path / "work", tmp_path / "results"
     cmd = [sys.executable, "-m", "benchmarks.aloha", "--protocol", "aloha_micro", "--workdir", str(work),
            "--results", str(out)]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=840)
+    done = bounded.run(cmd, timeout=600)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-4000:]
 
     data = work / "data" / "AlohaTransferCube-v0_2demos_480x640"

@@ -1,10 +1,10 @@
 """The benchmarks' shared core: provenance records, the result schema's merge, the subprocess runner's failure
 report, the rollout's one-record-per-chunk hook."""
 
-import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -16,7 +16,7 @@ from lerobot_hemidiff.workflows import rollout
 
 def test_provenance_records_the_checkout_packages_cpu_and_load():
     record = provenance.start("env_speed", ["--steps", "3"]).finish(extra_field=1)
-    head, status = (subprocess.run(["git", *args], capture_output=True, text=True, cwd=ROOT, check=False)
+    head, status = (bounded.run(["git", *args], cwd=ROOT, timeout=60)
                     for args in (["rev-parse", "--short", "HEAD"], ["status", "--porcelain", "--untracked-files=no"]))
     if head.returncode:  # outside a git checkout: recorded as unknown
         assert record["git_commit"] == "" and record["git_dirty"] is None

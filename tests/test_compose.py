@@ -4,10 +4,10 @@ the composed checkpoint through lerobot-train leaves every expert bitwise unchan
 import json
 import os
 import shutil
-import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import pytest
 import torch
 from helpers import random_batch, tiny_config
@@ -177,12 +177,12 @@ def test_cli_reports_bad_arguments_as_errors(experts, tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(660)  # above its CLI run's own limit
+@pytest.mark.timeout(480)  # above its two CLI runs' own limits
 def test_router_only_training_through_lerobot_train_leaves_experts_bitwise_unchanged(experts, dataset, tmp_path):
     composed = tmp_path / "composed"
-    subprocess.run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--expert", f"rgb={experts['rgb'][1]}",
-                    "--expert", f"tactile={experts['tactile'][1]}", "--reference-dataset", str(dataset[0]),
-                    "--out", str(composed)], check=True, env=ENV)
+    bounded.run([sys.executable, "-m", "lerobot_hemidiff.cli.compose", "--expert", f"rgb={experts['rgb'][1]}",
+                 "--expert", f"tactile={experts['tactile'][1]}", "--reference-dataset", str(dataset[0]),
+                 "--out", str(composed)], check=True, env=ENV, timeout=120)
     out_dir = tmp_path / "train"
     cmd = [
         BIN / "lerobot-train", f"--policy.path={composed}", "--policy.train_router_only=true",
@@ -190,7 +190,7 @@ def test_router_only_training_through_lerobot_train_leaves_experts_bitwise_uncha
         "--policy.optimizer_lr=1e-2", "--policy.scheduler_warmup_steps=0", "--steps=3", "--batch_size=4",
         "--num_workers=0", "--save_freq=3", "--log_freq=1", f"--output_dir={out_dir}", "--wandb.enable=false",
     ]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600, check=False)
+    result = bounded.run(cmd, env=ENV, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     log = result.stdout + result.stderr
     assert "loss_router" in log and "loss_rgb" not in log

@@ -2,6 +2,7 @@
 LeRobot's act, diffusion and vqbet; images, videos and depth maps; in DataLoader workers started by spawn or fork); it
 can be switched off; bad data gets an error that names the feature or the file."""
 
+import contextlib
 import importlib
 import json
 import logging
@@ -10,6 +11,7 @@ import shutil
 import subprocess
 import sys
 
+import bounded
 import numpy as np
 import pytest
 import torch
@@ -130,11 +132,13 @@ def test_switch_off_reaches_a_fresh_process_that_imports_the_plugin():
         "print(DatasetReader.get_item.__module__)"
     )
     expected = {"0": "lerobot.datasets.dataset_reader", "1": "lerobot_hemidiff.dataset_reader"}
-    runs = {value: subprocess.Popen([sys.executable, "-c", code], env=os.environ | {SWITCH: value},
-                                    stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True) for value in expected}
-    for value, module in expected.items():
-        out, _ = runs[value].communicate(timeout=300)
-        assert runs[value].returncode == 0 and out.strip().splitlines()[-1] == module
+    with contextlib.ExitStack() as running:  # both at once: their imports are the slow part
+        runs = {value: running.enter_context(bounded.started(
+            [sys.executable, "-c", code], env=os.environ | {SWITCH: value}, stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL, text=True)) for value in expected}
+        for value, module in expected.items():
+            out, _ = runs[value].communicate(timeout=120)
+            assert runs[value].returncode == 0 and out.strip().splitlines()[-1] == module
 
 
 def test_other_lerobot_versions_keep_lerobots_reader(monkeypatch):

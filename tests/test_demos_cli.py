@@ -2,9 +2,9 @@
 
 import json
 import os
-import subprocess
 import sys
 
+import bounded
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -175,13 +175,7 @@ os._exit(3)                     # ...and the process dies (no finalize, no __del
 def test_a_crash_inside_a_save_never_corrupts_saved_episodes(tmp_path):
     root = tmp_path / "ds"
     env = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
-    result = subprocess.run(
-        [sys.executable, "-c", CRASH_SCRIPT, str(root)],
-        check=False,
-        capture_output=True,
-        text=True,
-        env=env,
-    )
+    result = bounded.run([sys.executable, "-c", CRASH_SCRIPT, str(root)], env=env, timeout=180)
     assert result.returncode == 3, result.stderr[-2000:]
     assert json.loads((root / "meta" / "info.json").read_text())["total_episodes"] == 3  # the torn state
     writer = DemoWriter(root, "local/LiftTray-v0", gym.make("gym_bimanual/LiftTray-v0", modalities=()))
@@ -234,7 +228,7 @@ def test_lerobot_train_reads_a_cli_dataset(tmp_path):
         f"--output_dir={tmp_path / 'train'}",
     ]
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
-    result = subprocess.run(train, check=False, capture_output=True, text=True, timeout=300, env=env)
+    result = bounded.run(train, env=env, timeout=200)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "dataset.num_episodes=2" in result.stderr + result.stdout
     assert "End of training" in result.stderr + result.stdout

@@ -1,6 +1,7 @@
 """hemidiff-demos SIGKILLed at random moments and resumed keeps every saved episode exactly once and ends with
 the requested count."""
 
+import contextlib
 import os
 import random
 import signal
@@ -9,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import bounded
 import gym_bimanual  # noqa: F401
 import gymnasium as gym
 import pytest
@@ -22,13 +24,14 @@ KILLS = 4
 ENV = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"}
 
 
-def start(root: Path, log: Path) -> subprocess.Popen:
+def start(root: Path, log: Path) -> contextlib.AbstractContextManager[subprocess.Popen]:
+    """hemidiff-demos started, killed (with what it started) when the block is left."""
     cmd = [Path(sys.executable).parent / "hemidiff-demos", "--task", "LiftTray-v0", "--episodes", str(EPISODES),
            "--root", str(root), "--modalities"]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=log.open("w"), env=ENV)
+    return bounded.started(cmd, stdout=subprocess.DEVNULL, stderr=log.open("w"), env=ENV)
 
 
-def wait_for(predicate, proc: subprocess.Popen, timeout: float = 60.0) -> bool:
+def wait_for(predicate, proc: subprocess.Popen, timeout: float = 120.0) -> bool:
     """Poll until `predicate()` holds (True) or the process ends (False)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -56,30 +59,30 @@ def test_random_sigkills_then_resume_keep_each_saved_episode_once(tmp_path):
     root, log = tmp_path / "ds", tmp_path / "stderr.txt"
     seeds: list = []
     for kill in range(KILLS):
-        proc = start(root, log)
-        if kill == 0:  # around the dataset's creation (it is created beside the root, then moved in place)
-            started = wait_for(lambda: any(p.name.startswith(root.name) for p in tmp_path.iterdir()), proc)
-            delay = rng.uniform(0.0, 0.5)
-        elif kill % 2:  # while an episode is being saved: soon after a dataset file changes
-            before = files_state(root)
-            started = wait_for(lambda b=before: files_state(root) != b, proc)
-            delay = rng.uniform(0.0, 0.1)
-        else:  # anywhere while episodes are recorded and saved
-            started = wait_for(lambda: "demos" in log.read_text(), proc)
-            delay = rng.uniform(0.0, 1.2)
-        if started:
-            time.sleep(delay)
-        if proc.poll() is not None:
-            break
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
+        with start(root, log) as proc:
+            if kill == 0:  # around the dataset's creation (it is created beside the root, then moved in place)
+                started = wait_for(lambda: any(p.name.startswith(root.name) for p in tmp_path.iterdir()), proc)
+                delay = rng.uniform(0.0, 0.5)
+            elif kill % 2:  # while an episode is being saved: soon after a dataset file changes
+                before = files_state(root)
+                started = wait_for(lambda b=before: files_state(root) != b, proc)
+                delay = rng.uniform(0.0, 0.1)
+            else:  # anywhere while episodes are recorded and saved
+                started = wait_for(lambda: "demos" in log.read_text(), proc)
+                delay = rng.uniform(0.0, 1.2)
+            if started:
+                time.sleep(delay)
+            if proc.poll() is not None:
+                break
+            proc.send_signal(signal.SIGKILL)
+            proc.wait(timeout=30)
         if not root.exists():
             continue
         now = saved_seeds(root)
         assert now[: len(seeds)] == seeds, f"kill {kill} after {delay:.2f} s lost episodes: {seeds} -> {now}"
         seeds = now
-    proc = start(root, log)
-    assert proc.wait(timeout=300) == 0, log.read_text()[-3000:]
+    with start(root, log) as proc:
+        assert proc.wait(timeout=200) == 0, log.read_text()[-3000:]
 
     seeds = saved_seeds(root)
     assert len(seeds) == EPISODES and len(set(seeds)) == EPISODES and None not in seeds, seeds

@@ -2,10 +2,10 @@
 
 import json
 import os
-import subprocess
 import sys
 from dataclasses import dataclass
 
+import bounded
 import draccus
 import numpy as np
 import pytest
@@ -40,7 +40,7 @@ def test_importing_the_bridge_does_not_import_the_envs():
     # only gym_bimanual.constants (plain Python) comes with the plugin; MuJoCo, the envs and sensors do not
     heavy = "('mujoco', 'gym_bimanual.base_env', 'gym_bimanual.sensors', 'gym_bimanual.robot')"
     code = f"import sys, lerobot_hemidiff; print(sorted(m for m in {heavy} if m in sys.modules))"
-    result = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    result = bounded.run([sys.executable, "-c", code], check=True, timeout=120)
     assert result.stdout.strip() == "[]"
 
 
@@ -158,7 +158,7 @@ TASKS = ["LiftTray-v0", "Handover-v0", "PegInHole-v0", "OccludedRetrieve-v0"]
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(460)  # above its CLI run's own limit
+@pytest.mark.timeout(360)  # above its CLI run's own limit
 def test_lerobot_eval_runs_an_episode_of_each_task(tmp_path):
     write_tiny_diffusion_policy(tmp_path / "policy")
     runs = [
@@ -192,14 +192,7 @@ def test_lerobot_eval_runs_an_episode_of_each_task(tmp_path):
         "HF_HUB_OFFLINE": "1",
         "OMP_NUM_THREADS": "1",
     }
-    result = subprocess.run(
-        [sys.executable, "-c", code],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=400,
-        env=env,
-    )
+    result = bounded.run([sys.executable, "-c", code], env=env, timeout=300)
     assert result.returncode == 0, result.stderr[-3000:]
     assert (result.stderr + result.stdout).count("End of eval") == len(TASKS)
     import av

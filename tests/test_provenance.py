@@ -3,10 +3,10 @@ tree was clean and the commit holds the benchmark module its command ran; or the
 `provenance_note`. The reproduce runner's Markdown reports are the renders of their JSON files."""
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,7 +21,7 @@ NOTE = "provenance_note"
 
 def git(*args: str) -> str | None:
     """Output of a read-only git command in the repository; None when it fails."""
-    done = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True, check=False)
+    done = bounded.run(["git", *args], cwd=ROOT, timeout=60)
     return done.stdout.strip() if done.returncode == 0 else None
 
 

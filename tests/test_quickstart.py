@@ -3,10 +3,10 @@ was trained on), an unfinished training run is resumed rather than restarted, an
 without the repository."""
 
 import json
-import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import pytest
 
 from lerobot_hemidiff.cli import quickstart
@@ -114,10 +114,10 @@ def test_a_config_dir_without_its_files_is_refused(tmp_path, capsys):
 
 def test_the_configs_are_package_data_read_from_any_working_directory(tmp_path):
     assert CONFIGS.parent.name == "workflows" and CONFIGS.parent.parent.name == "lerobot_hemidiff"
-    found = subprocess.run(
+    found = bounded.run(
         [sys.executable, "-c", "from lerobot_hemidiff.workflows import main_job; "
          "print(main_job.MainJob(main_job.MainJobOptions()).train['policy']['type'])"],
-        cwd=tmp_path, capture_output=True, text=True, check=True)
+        cwd=tmp_path, check=True, timeout=120)
     assert found.stdout.strip() == "hemidiff"
     given = tmp_path / "mine"
     given.mkdir()

@@ -6,10 +6,10 @@ from __future__ import annotations
 import json
 import math
 import os
-import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -368,8 +368,8 @@ def test_micro_end_to_end_calibration_and_resume(tmp_path, capsys):
     # the first run goes through the GPU protocol's script, two trainings / evaluations at a time
     env = {**os.environ, "PROTOCOL": "micro", "JOBS": "2", "WORKDIR": str(work), "OUT": str(tmp_path),
            "TIMEOUT": "860"}  # run.sh's default (570 s, a device command's limit) is tight beside other tests
-    done = subprocess.run(["bash", str(ROOT / "benchmarks" / "gpu" / "run.sh"), *MAIN_STAGES], cwd=ROOT, env=env,
-                          check=False, capture_output=True, text=True, timeout=900)
+    done = bounded.run(["bash", str(ROOT / "benchmarks" / "gpu" / "run.sh"), *MAIN_STAGES], cwd=ROOT, env=env,
+                       timeout=900)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     assert (tmp_path / "gpu_card.txt").exists() and (tmp_path / "run.log").exists()
     (tmp_path / "reproduce_micro").rename(out)
@@ -479,13 +479,13 @@ def test_micro_end_to_end_calibration_and_resume(tmp_path, capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(960)  # above its CLI run's own limit
+@pytest.mark.timeout(540)  # above its CLI run's own limit
 def test_micro_heterogeneous_stage(tmp_path):
     """The heterogeneous-data rows alone: their datasets, trainings, compositions, evaluations and router traces."""
     work, out = tmp_path / "work", tmp_path / "results"
     cmd = [sys.executable, "-m", "benchmarks.reproduce", "--micro", "--stages", "heterogeneous", "--jobs", "2",
            "--workdir", str(work), "--results", str(out)]
-    done = subprocess.run(cmd, cwd=ROOT, check=False, capture_output=True, text=True, timeout=900)
+    done = bounded.run(cmd, cwd=ROOT, timeout=480)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     results = json.loads((out / "ledger.json").read_text())
     task = "LiftTray-v0"

@@ -7,6 +7,8 @@ import shutil
 import subprocess
 import sys
 
+import bounded
+
 from lerobot_hemidiff.torchcodec_notice import LOGGER, NOTICE, TorchcodecFallbackFilter
 
 PICK_BACKEND_TWICE = (
@@ -17,12 +19,12 @@ ENV = {**os.environ, "MUJOCO_GL": "egl", "HF_HUB_OFFLINE": "1"}
 
 
 def run_python(code: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=ENV, timeout=300, check=True)
+    return bounded.run([sys.executable, "-c", code], env=ENV, timeout=120, check=True)
 
 
 def test_hemidiff_demos_help_prints_no_traceback():
     exe = shutil.which("hemidiff-demos", path=os.path.dirname(sys.executable)) or "hemidiff-demos"
-    result = subprocess.run([exe, "--help"], capture_output=True, text=True, env=ENV, timeout=300, check=True)
+    result = bounded.run([exe, "--help"], env=ENV, timeout=120, check=True)
     assert "Traceback" not in result.stderr and "--task" in result.stdout
 
 

@@ -5,9 +5,9 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import subprocess
 import sys
 
+import bounded
 import gym_bimanual
 import gymnasium as gym
 import mujoco
@@ -38,7 +38,7 @@ def test_rotations_match_mujoco():
 
 def test_importing_the_suite_prints_nothing():
     code = "import gym_bimanual.base_env, gymnasium_robotics"
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    result = bounded.run([sys.executable, "-c", code], check=True, timeout=120)
     assert result.stderr == "" and result.stdout == ""
 
 

@@ -3,9 +3,9 @@ the bad value and what is allowed (draccus would otherwise print only "Couldn't 
 
 import json
 import os
-import subprocess
 import sys
 
+import bounded
 import pytest
 import torch
 from helpers import input_features, tiny_config
@@ -34,8 +34,7 @@ def run_entry_points(runs: list[tuple[str, list[str]]]) -> list[str]:
         "        traceback.print_exc()\n"
         f"    print({SEPARATOR!r}, file=sys.stderr, flush=True)\n"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, env=ENV,
-                            check=False)
+    result = bounded.run([sys.executable, "-c", code], env=ENV, timeout=200)
     outputs = result.stderr.split(SEPARATOR)[: len(runs)]
     assert len(outputs) == len(runs), result.stderr[-3000:]
     return outputs

@@ -1,10 +1,10 @@
 """The real LeRobot CLIs know `hemidiff`: help lists its fields; lerobot-train trains it on a LeRobotDataset."""
 
 import os
-import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import pytest
 import torch
 from tiny_dataset import write_tiny_dataset
@@ -14,9 +14,7 @@ ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
 
 
 def test_lerobot_train_help_lists_hemidiff_fields():
-    out = subprocess.run(
-        [BIN / "lerobot-train", "--policy.type=hemidiff", "--help"], capture_output=True, text=True, env=ENV, check=False
-    )
+    out = bounded.run([BIN / "lerobot-train", "--policy.type=hemidiff", "--help"], env=ENV, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     for flag in ("--policy.router_mode", "--policy.experts", "--policy.left_arm_dims", "--policy.feature_concat",
                  "--policy.disabled_modalities", "--policy.noise_scheduler_type", "--policy.use_ema"):
@@ -24,7 +22,7 @@ def test_lerobot_train_help_lists_hemidiff_fields():
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(660)  # above its CLI run's own limit
+@pytest.mark.timeout(300)  # above its CLI run's own limit
 def test_lerobot_train_trains_and_checkpoint_predicts(tmp_path):
     root = write_tiny_dataset(tmp_path / "data")
     out_dir = tmp_path / "train"
@@ -34,7 +32,7 @@ def test_lerobot_train_trains_and_checkpoint_predicts(tmp_path):
         "--policy.n_action_steps=4", "--policy.num_train_timesteps=10", "--steps=3", "--batch_size=4",
         "--num_workers=0", "--save_freq=3", "--log_freq=1", f"--output_dir={out_dir}", "--wandb.enable=false",
     ]
-    result = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600, check=False)
+    result = bounded.run(cmd, env=ENV, timeout=240)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "loss_router" in result.stdout + result.stderr
     checkpoint = out_dir / "checkpoints" / "last" / "pretrained_model"

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import bounded
 import pytest
 import torch
 from helpers import tiny_config
@@ -60,15 +61,15 @@ def router_only(tmp_path: Path, data: Path) -> list[str]:
 
 def train_until_killed(cmd: list, log: Path, out_dir: Path) -> Path:
     """Run `cmd` and SIGKILL it as soon as its first checkpoint is whole; that checkpoint's directory."""
-    proc = subprocess.Popen(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=ENV)
     # `last` is linked after a checkpoint is written whole: killing before that leaves no checkpoint to resume
     last = out_dir / "checkpoints" / "last"
-    deadline = time.monotonic() + 240
-    while not (last / "training_state" / "training_step.json").exists() and proc.poll() is None:
-        assert time.monotonic() < deadline, log.read_text()[-3000:]
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    assert proc.wait(timeout=30) == -signal.SIGKILL, log.read_text()[-3000:]
+    with bounded.started(cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, env=ENV) as proc:
+        deadline = time.monotonic() + 200
+        while not (last / "training_state" / "training_step.json").exists() and proc.poll() is None:
+            assert time.monotonic() < deadline, log.read_text()[-3000:]
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        assert proc.wait(timeout=30) == -signal.SIGKILL, log.read_text()[-3000:]
     return last.resolve()
 
 

@@ -1,9 +1,9 @@
 """The real `DynamixelMotorsBus` path of `bi_gello`, against fake XL330 servos behind a pseudo-terminal."""
 
-import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import numpy as np
 import pytest
 
@@ -127,7 +127,7 @@ def test_import_is_light_without_dynamixel_sdk():
         "assert TeleoperatorConfig.get_choice_class('bi_gello').__name__ == 'BiGelloConfig'\n"
         "print('ok')\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=120)
+    out = bounded.run([sys.executable, "-c", code], timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
 

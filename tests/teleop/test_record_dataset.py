@@ -1,11 +1,13 @@
 """hemidiff-record end to end: virtual GELLO demos into a LeRobotDataset that loads, survives kills, appends."""
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 from pathlib import Path
 
+import bounded
 import numpy as np
 import pytest
 from gym_bimanual.robot import HOME_QPOS
@@ -78,7 +80,8 @@ RECORDER_STEPS = 60
 test reads the recorder's output seconds late on a loaded machine."""
 
 
-def _start_recorder(root: Path, trajectory: Path, episodes: int = 3) -> subprocess.Popen:
+def _start_recorder(root: Path, trajectory: Path, episodes: int = 3) -> contextlib.AbstractContextManager:
+    """The recorder started (a `Popen`), killed with what it started when the block is left."""
     cmd = [
         sys.executable, "-m", "lerobot_hemidiff.cli.record", f"--root={root}", f"--num_episodes={episodes}",
         "--controls=auto", "--save_failed=true", f"--source={trajectory}", f"--max_steps={RECORDER_STEPS}",
@@ -86,7 +89,7 @@ def _start_recorder(root: Path, trajectory: Path, episodes: int = 3) -> subproce
     ]  # fmt: skip
     # A test run started in the background (nohup, `&`) inherits SIGINT ignored, and Python then keeps ignoring it:
     # restore the default so the child gets KeyboardInterrupt like a recorder started from a terminal.
-    return subprocess.Popen(
+    return bounded.started(
         cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=os.environ.copy(),
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509 (single-threaded child set-up)
     )
@@ -97,18 +100,14 @@ def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path,
     trajectory = tmp_path / "hold.npy"
     np.save(trajectory, np.tile(HOME_QPOS, (4, 1)))  # a replayed operator holding the start pose
     root = tmp_path / "ds"
-    proc = _start_recorder(root, trajectory)
     lines = []
-    try:
+    with _start_recorder(root, trajectory) as proc:
         for line in proc.stdout:
             lines.append(line)
             if "Recording episode 2" in line:
                 proc.send_signal(sig)
                 break
         code = proc.wait(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
     assert any("Saved episode 1 " in line for line in lines), "".join(lines[-20:])
     assert code == (-signal.SIGKILL if sig == signal.SIGKILL else 130)
     ds = load(root)
@@ -118,14 +117,14 @@ def test_killing_the_recorder_in_the_third_episode_keeps_the_first_two(tmp_path,
     if sig == signal.SIGINT:
         return
     # the next run appends to the two intact episodes
-    proc = _start_recorder(root, trajectory, episodes=1)
-    out, _ = proc.communicate(timeout=300)
+    with _start_recorder(root, trajectory, episodes=1) as proc:
+        out, _ = proc.communicate(timeout=150)
     assert proc.returncode == 0, out[-3000:]
     assert load(root).num_episodes == 3
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(660)  # above its CLI run's own limit
+@pytest.mark.timeout(300)  # above its CLI run's own limit
 def test_recorded_dataset_trains_with_lerobot_diffusion(tmp_path):
     """lerobot's diffusion needs an image or environment state, so the tiny config has one small camera."""
     root = tmp_path / "ds"
@@ -141,7 +140,7 @@ def test_recorded_dataset_trains_with_lerobot_diffusion(tmp_path):
         "--log_freq=1", f"--output_dir={out_dir}", "--wandb.enable=false",
     ]  # fmt: skip
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "WANDB_MODE": "disabled"}
-    result = subprocess.run(cmd, check=False, capture_output=True, text=True, env=env, timeout=600)
+    result = bounded.run(cmd, env=env, timeout=240)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "step:2" in result.stdout + result.stderr
     assert (out_dir / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
