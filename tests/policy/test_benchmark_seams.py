@@ -8,6 +8,7 @@ from pathlib import Path
 
 import torch
 from helpers import random_batch, tiny_config
+from tolerances import reordering_atol
 
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
 
@@ -36,10 +37,12 @@ def test_batch_experts_trains_through_the_ensemble_with_the_loops_loss_and_gradi
     policy.model.batch_experts = True
     batched = _loss_and_grads(policy, batch)
     assert calls, "batch_experts did not route expert_noise through ExpertEnsemble.noise"
-    assert torch.allclose(looped[0], batched[0], atol=1e-5)
+    deepest = max(policy.model.experts, key=lambda e: reordering_atol(e))  # batched vs looped: sums reordered
+    assert torch.allclose(looped[0], batched[0], rtol=0, atol=reordering_atol(deepest, magnitude=float(looped[0])))
     assert len(looped[1]) == len(batched[1]) > 0
-    for a, b in zip(looped[1], batched[1], strict=True):
-        assert torch.allclose(a, b, atol=1e-4)
+    for a, b in zip(looped[1], batched[1], strict=True):  # the backward pass chains the layers a second time
+        atol = reordering_atol(deepest, passes=2, magnitude=max(1.0, float(a.abs().max())))
+        assert torch.allclose(a, b, rtol=0, atol=atol)
 
 
 def test_each_chunk_gets_a_new_last_info_with_its_wall_time():
@@ -66,7 +69,8 @@ def test_sampling_with_the_ensembles_batching_off_loops_the_experts_and_gives_th
     latency.set_batched(policy, False)
     looped = policy.predict_action_chunk(batch, noise=noise)
     assert len(calls) == policy.config.num_train_timesteps  # one looped evaluation per reverse step
-    assert torch.allclose(batched, looped, atol=1e-5)
+    deepest = max(policy.model.experts, key=lambda e: reordering_atol(e))  # batched vs looped: sums reordered
+    assert torch.allclose(batched, looped, rtol=0, atol=reordering_atol(deepest, passes=len(calls)))
 
 
 def test_latency_times_the_policys_own_predict_action_chunk_at_the_variants_schedule(monkeypatch):

@@ -7,6 +7,7 @@ import copy
 import pytest
 import torch
 from helpers import ACTION_DIM, random_batch, tiny_config
+from tolerances import reordering_atol
 from torch import nn
 
 from lerobot_hemidiff.composition import compose_noise
@@ -17,7 +18,10 @@ from lerobot_hemidiff.experts.ensemble import ExpertEnsemble
 from lerobot_hemidiff.modeling_hemidiff import HemiDiffPolicy
 from lerobot_hemidiff.sampling import make_noise_scheduler, reverse_diffusion
 
-TOL = 1e-5
+
+def unet_atol(policy, passes: int = 1, magnitude: float = 1.0) -> float:
+    """Batched (bmm over experts) vs looped (a conv per expert) U-Net evaluations: the same sums in another order."""
+    return reordering_atol(policy.model.experts[0].unet, passes=passes, magnitude=magnitude)
 
 
 def mixed_config(**overrides):
@@ -62,7 +66,7 @@ def test_batched_noise_matches_loop_with_different_conditioning_sizes(policy):
         looped = policy.model.expert_noise(noisy, timesteps, conds)
         batched = ensemble.noise(noisy, timesteps, conds)
     assert batched.shape == (3, 3, policy.config.horizon, ACTION_DIM)
-    torch.testing.assert_close(batched, looped, atol=TOL, rtol=0)
+    torch.testing.assert_close(batched, looped, atol=unet_atol(policy), rtol=0)
 
 
 def test_chunk_denoiser_matches_loop_at_every_scheduled_step(policy):
@@ -74,8 +78,8 @@ def test_chunk_denoiser_matches_loop_at_every_scheduled_step(policy):
         denoiser = ensemble.prepare_chunk(conds, scheduler.timesteps)
         for i, t in enumerate(scheduler.timesteps):
             looped = policy.model.expert_noise(noisy, t.expand(3), conds)
-            torch.testing.assert_close(denoiser(noisy, i), looped, atol=TOL, rtol=0)
-            torch.testing.assert_close(denoiser.at(noisy, t), looped, atol=TOL, rtol=0)
+            torch.testing.assert_close(denoiser(noisy, i), looped, atol=unet_atol(policy), rtol=0)
+            torch.testing.assert_close(denoiser.at(noisy, t), looped, atol=unet_atol(policy), rtol=0)
 
 
 @pytest.mark.parametrize("scheduler_type,steps", [("DDPM", None), ("DDIM", 4), ("DPMSolver", 5)])
@@ -102,8 +106,10 @@ def test_whole_reverse_loop_gives_the_same_actions(policy, scheduler_type, steps
             scheduler.set_timesteps(steps or config.num_train_timesteps)  # resets a multistep solver's history
             runs.append(reverse_diffusion(scheduler, fn, noisy, generator=torch.Generator().manual_seed(7)))
     assert not torch.equal(runs[0], noisy)
-    # DPM-Solver++'s x0 estimate divides by sqrt(alphabar) (~0.02 at the first step): it magnifies rounding ~50x
-    torch.testing.assert_close(runs[1], runs[0], atol=TOL * (10 if scheduler_type == "DPMSolver" else 1), rtol=0)
+    # one U-Net evaluation per reverse step; DPM-Solver++'s x0 estimate divides by sqrt(alphabar) (~0.02 at the first
+    # step): it magnifies rounding ~50x
+    atol = unet_atol(policy, passes=len(scheduler.timesteps)) * (50 if scheduler_type == "DPMSolver" else 1)
+    torch.testing.assert_close(runs[1], runs[0], atol=atol, rtol=0)
 
 
 def test_gradients_match_the_loop(policy):
@@ -119,8 +125,9 @@ def test_gradients_match_the_loop(policy):
     assert grads[0].keys() == grads[1].keys() and len(grads[0]) > 0
     unet_grads = [n for n in grads[0] if ".unet." in n]
     assert unet_grads and all(".unet." in n for n in grads[1])
-    for name in grads[0]:
-        torch.testing.assert_close(grads[1][name], grads[0][name], atol=1e-4, rtol=1e-4, msg=name)
+    for name in grads[0]:  # the backward pass chains the layers a second time
+        atol = unet_atol(policy, passes=2, magnitude=max(1.0, float(grads[0][name].abs().max())))
+        torch.testing.assert_close(grads[1][name], grads[0][name], atol=atol, rtol=0, msg=name)
 
 
 def test_cached_weights_follow_ema_optimizer_and_load_state_dict(policy):
@@ -138,7 +145,7 @@ def test_cached_weights_follow_ema_optimizer_and_load_state_dict(policy):
         torch.testing.assert_close(
             after_ema,
             policy.model.expert_noise(noisy, timesteps, conds),
-            atol=TOL,
+            atol=unet_atol(policy),
             rtol=0,
         )
 
@@ -149,14 +156,14 @@ def test_cached_weights_follow_ema_optimizer_and_load_state_dict(policy):
         torch.testing.assert_close(
             ensemble.noise(noisy, timesteps, conds),
             policy.model.expert_noise(noisy, timesteps, conds),
-            atol=TOL,
+            atol=unet_atol(policy),
             rtol=0,
         )
         policy.model.load_state_dict(other.state_dict())
         torch.testing.assert_close(
             ensemble.noise(noisy, timesteps, conds),
             other.expert_noise(noisy, timesteps, conds),
-            atol=TOL,
+            atol=unet_atol(policy),
             rtol=0,
         )
 

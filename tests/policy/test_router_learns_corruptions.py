@@ -27,8 +27,8 @@ STATE_NOISE = 0.5
 better than it with a dead pad."""
 CORRUPTION = "tactile_dead_pad"
 MARGIN = 0.2
-"""Least drop of the tactile expert's mean weight from clean to dead-pad samples (seeds 0-3 measured 0.53-0.79 per
-arm; trained without corruptions, -0.02-0.02)."""
+"""Least drop of the tactile expert's mean weight from clean to dead-pad samples, per arm: a router trained with the
+corruption drops it by more than twice this, one trained without it not at all."""
 SEED, BATCH, HELD_OUT = 0, 32, 256
 EXPERT_STEPS, ROUTER_STEPS, LR = 200, 100, 3e-3
 
