@@ -35,6 +35,7 @@ from pathlib import Path
 from gym_bimanual.constants import WORKSPACE_BOX
 
 from benchmarks import runner, schema
+from lerobot_hemidiff.modeling_hemidiff import native_cpu_bf16
 from lerobot_hemidiff.workflows.main_job import MainJob, MainJobOptions
 
 MAIN_JOB = MainJob(MainJobOptions())
@@ -281,6 +282,9 @@ def main(argv: list[str] | None = None) -> None:
     runs = []
     for name, (dataset, loader, workers, flags) in RUNS.items():
         if args.only and not re.search(args.only, name):
+            continue
+        if "--policy.use_amp=true" in flags and not native_cpu_bf16():
+            print(f"skipped {name}: this CPU has no native bf16 (HemiDiff refuses --policy.use_amp there)", flush=True)
             continue
         runs.append(train_run(name, roots[dataset], loader, workers, flags, args, work))
         print(json.dumps(runs[-1]), flush=True)

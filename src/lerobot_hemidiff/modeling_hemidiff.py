@@ -81,6 +81,23 @@ class HemiDiffModel(nn.Module):
         return compose_noise(self.expert_noise(noisy, timesteps, conds), *weights, self.arm_masks)
 
 
+def native_cpu_bf16() -> bool:
+    """Whether oneDNN runs bf16 natively on this CPU (AVX-512 BF16 or AMX); elsewhere bf16 is emulated."""
+    return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
+def check_amp_runs_natively(config: HemiDiffConfig) -> None:
+    """Raise ValueError when `use_amp` asks for bf16 autocast on a CPU without native bf16, where every convolution
+    and matmul runs emulated, many times slower than fp32 (`benchmarks/results/training_speed/`)."""
+    if config.use_amp and torch.device(config.device or "cpu").type == "cpu" and not native_cpu_bf16():
+        raise ValueError(
+            f"--policy.use_amp=true asks for bf16 autocast on the CPU, but this CPU "
+            f"({torch.backends.cpu.get_cpu_capability()}) has no native bf16 (no AVX-512 BF16 or AMX: "
+            "torch.ops.mkldnn._is_mkldnn_bf16_supported() is False), so bf16 would run emulated, many times slower "
+            "than fp32; set --policy.use_amp=false"
+        )
+
+
 def expert_cosine(expert_eps: Tensor) -> Tensor:
     """(N, N) cosine similarity between the N experts' predictions (N, B, horizon, action_dim), averaged over the
     batch: how much the experts agree (1 on the diagonal)."""
@@ -97,6 +114,7 @@ class HemiDiffPolicy(PreTrainedPolicy):
     def __init__(self, config: HemiDiffConfig, dataset_stats: dict | None = None, dataset_meta=None, **kwargs):
         super().__init__(config)
         config.validate_features()
+        check_amp_runs_natively(config)
         self.config = config
         self.model = HemiDiffModel(config)
         use_dataset_stats(self.model, dataset_stats, config)

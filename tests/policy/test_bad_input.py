@@ -156,3 +156,14 @@ def test_coordination_without_min_max_actions_names_the_setting_to_change(caplog
             args=['--normalization_mapping={"VISUAL": "MEAN_STD", "STATE": "MIN_MAX", "ACTION": "IDENTITY"}'],
         )
     assert "needs ACTION normalised MIN_MAX, but `normalization_mapping` gives IDENTITY" in caplog.text
+
+
+def test_bf16_autocast_on_a_cpu_without_native_bf16_is_an_error_and_allowed_where_it_is_native(monkeypatch):
+    import lerobot_hemidiff.modeling_hemidiff as modeling
+
+    monkeypatch.setattr(modeling, "native_cpu_bf16", lambda: False)
+    with pytest.raises(ValueError, match=r"--policy.use_amp=true .* no native bf16 .* set --policy.use_amp=false"):
+        HemiDiffPolicy(tiny_config(input_features=STATE_AND_TACTILE, use_amp=True))
+    HemiDiffPolicy(tiny_config(input_features=STATE_AND_TACTILE, use_amp=False))
+    monkeypatch.setattr(modeling, "native_cpu_bf16", lambda: True)
+    assert HemiDiffPolicy(tiny_config(input_features=STATE_AND_TACTILE, use_amp=True)).config.use_amp
