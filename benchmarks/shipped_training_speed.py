@@ -151,39 +151,43 @@ def update_costs(flags: list[str], repeats: int, emulated_bf16: bool = False) ->
     batch = preprocess(next(iter(loader)))
     optimizer, _ = make_optimizer_and_scheduler(cfg, policy)
 
-    def step_ms(optimizer, bf16: bool = False, repeats: int = repeats) -> float:
-        def step():
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-                loss, _ = policy.forward(batch)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.optimizer.grad_clip_norm)
-            optimizer.step()
-            optimizer.zero_grad()
-            if hasattr(policy, "update"):
-                policy.update()
-
-        step()
-        times = []
-        for _ in range(repeats):
-            start = time.perf_counter()
-            step()
-            times.append(time.perf_counter() - start)
-        return 1e3 * sorted(times)[len(times) // 2]
+    def step(optimizer, bf16: bool) -> None:
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            loss, _ = policy.forward(batch)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.optimizer.grad_clip_norm)
+        optimizer.step()
+        optimizer.zero_grad()
+        if hasattr(policy, "update"):
+            policy.update()
 
     with FlopCounterMode(display=False) as counter:
         loss, _ = policy.forward(batch)
         loss.backward()
     optimizer.zero_grad()
-    row = {"batch_size": cfg.batch_size, "gflop_per_step": counter.get_total_flops() / 1e9,
-           "optimizer": type(optimizer).__name__, "fp32_ms": step_ms(optimizer)}
+    # variant -> (optimizer, bf16 autocast, memory format of the weights)
+    variants = {"fp32_ms": (optimizer, False, torch.contiguous_format),
+                "channels_last_ms": (optimizer, False, torch.channels_last)}
     if isinstance(optimizer, torch.optim.Adam | torch.optim.AdamW):
         groups = [{**g, "foreach": False, "fused": True} for g in optimizer.param_groups]
-        fused = type(optimizer)(groups, fused=True)
-        row["fused_adamw_ms"] = step_ms(fused)
+        variants["fused_adamw_ms"] = (type(optimizer)(groups, fused=True), False, torch.contiguous_format)
     if native_cpu_bf16() or emulated_bf16:
-        row["bf16_ms"] = step_ms(optimizer, bf16=True, repeats=repeats if native_cpu_bf16() else 1)
-    policy.to(memory_format=torch.channels_last)
-    row["channels_last_ms"] = step_ms(optimizer)
+        variants["bf16_ms"] = (optimizer, True, torch.contiguous_format)
+    times = {name: [] for name in variants}
+    rounds = repeats if native_cpu_bf16() or not emulated_bf16 else 1
+    for timed in range(1 + rounds):  # round 0 warms every variant up; then one timed step each, round-robin
+        for name, (opt, bf16, memory_format) in variants.items():
+            if name == "bf16_ms" and not native_cpu_bf16() and timed == 0:
+                continue  # emulated bf16: one timed step, no warm-up
+            policy.to(memory_format=memory_format)
+            start = time.perf_counter()
+            step(opt, bf16)
+            times[name].append(time.perf_counter() - start)
+    row = {"batch_size": cfg.batch_size, "gflop_per_step": counter.get_total_flops() / 1e9,
+           "optimizer": type(optimizer).__name__}
+    for name, measured in times.items():
+        kept = measured[1:] if len(measured) > 1 else measured
+        row[name] = 1e3 * sorted(kept)[len(kept) // 2]
     return row
 
 
@@ -222,7 +226,8 @@ def main(argv: list[str] | None = None) -> None:
         f"records them; lerobot-train for {args.steps} steps (first {args.log_freq} skipped): ms/step and its own "
         "data / update meters. In process: GFLOP of one forward + backward, the median of "
         f"{args.repeats} whole updates (forward, backward, clipping, optimizer, EMA) in fp32 and with each "
-        "candidate speed-up; `matmul share` = GFLOP/step / fp32 update s / this run's fp32 1024^2 matmul rate "
+        "candidate speed-up, timed in turn after one warm-up each; `matmul share` = GFLOP/step / fp32 update s / "
+        "this run's fp32 1024^2 matmul rate "
         f"({settings['matmul_gflops']:.0f} GFLOP/s before, {settings['matmul_gflops_after']:.0f} after). bf16: "
         "median of the same repeats where oneDNN runs it natively (`native_bf16` in the settings); elsewhere one "
         "update, emulated, with `--emulated-bf16`, or not timed.")

@@ -25,10 +25,11 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+from gym_bimanual.constants import WORKSPACE_BOX
+
 from .. import provenance
 from . import cells, records
-from .stats import mcnemar_exact, summarize
-
+from .stats import mcnemar_exact
 
 
 def rgb_expert(protocol: dict) -> str:
@@ -47,6 +48,8 @@ class Variant:
     flags: tuple[str, ...] = ()
     """lerobot-train flags; `{experts}` stands for `rgb_expert(protocol)`."""
     eval_flags: tuple[str, ...] = ()
+    num_points: int | None = None
+    """Points per cloud the env gives this variant's demos and evaluation (None: the protocol's `num_points`)."""
 
 
 LEROBOT_DIFFUSION_OPTIMIZER = (
@@ -64,10 +67,30 @@ LEROBOT_NORMALIZATION = ("--policy.normalization_min_range=0", "--policy.normali
 """HemiDiff's normalisation without its floors on narrow ranges and small standard deviations: LeRobot's."""
 
 
-def _hemidiff(label: str, *flags: str) -> Variant:
+def _hemidiff(label: str, *flags: str, num_points: int | None = None) -> Variant:
     """A single HemiDiff expert evaluated unguided: the RGB expert (`rgb_expert`) unless `flags` give experts."""
     experts = () if any(f.startswith("--policy.experts=") for f in flags) else ("--policy.experts={experts}",)
-    return Variant(label, "hemidiff", (*experts, *flags), ("--policy.coordination_lambda=0",))
+    return Variant(label, "hemidiff", (*experts, *flags), ("--policy.coordination_lambda=0",), num_points)
+
+
+ABOVE_TABLE = [[*WORKSPACE_BOX[0][:2], 0.008], list(WORKSPACE_BOX[1])]
+"""The env's default crop box with the table top cut away: points at least 8 mm above the table (its top is z = 0)."""
+POINT_AUGMENTATION = {"point_jitter_std": 0.002, "point_dropout": 0.1}
+"""The point-cloud ablation's augmentation: 2 mm of xyz noise and 10% of the points dropped. No random translation:
+it would move the scene against the absolute joint-position actions."""
+
+
+def _pointcloud(label: str, env_points: int | None = None, **fields) -> Variant:
+    """A single point-cloud expert (`ExpertSpec` fields `fields`) trained alone, on clouds of `env_points` points."""
+    expert = {"name": "pointcloud", "modality": "pointcloud", **fields}
+    return _hemidiff(label, "--policy.experts=" + json.dumps([expert]), num_points=env_points)
+
+
+def _dp3(label: str, **fields) -> Variant:
+    """The DP3-scale point-cloud expert (the env's 1,024 points, cropped above the table, 512 kept by farthest-point
+    sampling, xyz only), with `fields` changed."""
+    return _pointcloud(label, 1024, **{"point_channels": "xyz", "workspace_box": ABOVE_TABLE, "num_points": 512,
+                                       **fields})
 
 
 VARIANTS: dict[str, Variant] = {
@@ -78,6 +101,15 @@ VARIANTS: dict[str, Variant] = {
                                          "--policy.experts=" + json.dumps([{"name": "pointcloud",
                                                                             "modality": "pointcloud",
                                                                             "point_channels": "xyz"}])),
+    "pointcloud_all_128": _pointcloud("point cloud: xyz + rgb, the env's 128 points (the protocol's expert)"),
+    "pointcloud_xyz_512_crop_128": _pointcloud("point cloud: xyz, 512 points cropped above the table, 128 kept", 512,
+                                               point_channels="xyz", workspace_box=ABOVE_TABLE, num_points=128),
+    "pointcloud_dp3": _dp3("point cloud (DP3 scale): xyz, 1,024 points cropped above the table, 512 kept"),
+    "pointcloud_dp3_table": _dp3("point cloud (DP3 scale) without the crop: the table top kept",
+                                 workspace_box=None),
+    "pointcloud_dp3_rgb": _dp3("point cloud (DP3 scale) with colour: xyz + rgb", point_channels="all"),
+    "pointcloud_dp3_augmented": _dp3("point cloud (DP3 scale) with augmentation (2 mm jitter, 10% dropout)",
+                                     **POINT_AUGMENTATION),
     "hemidiff_rgb_lerobot_optim": _hemidiff("HemiDiff RGB expert, no EMA, LeRobot diffusion's Adam and LR schedule",
                                             "--policy.use_ema=false", *LEROBOT_DIFFUSION_OPTIMIZER,
                                             *LEROBOT_NORMALIZATION),
@@ -118,11 +150,22 @@ def train_flags(protocol: dict, variant: Variant, seed: int, demos: int) -> list
     return [*flags, *own, f"--seed={seed}", f"--dataset.episodes=[{','.join(map(str, range(demos)))}]"]
 
 
+def with_points(protocol: dict, num_points: int | None) -> dict:
+    """The protocol with the env giving `num_points` points per cloud (None: unchanged)."""
+    return protocol if num_points is None else {**protocol, "sensors": {**protocol["sensors"], "num_points": num_points}}
+
+
+def dataset_name(task: str, s: dict, variant: Variant) -> str | None:
+    """The demos' folder name for a variant on clouds of its own size (None: the runner's shared dataset)."""
+    return None if variant.num_points is None else f"{task}_{s['difficulty']}_{variant.num_points}points"
+
+
 def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict) -> dict:
     """Train (resuming) and evaluate one (variant, seed); its per-episode outcomes, times and provenance."""
     variant = VARIANTS[name]
     span = records.Span()
-    data = cells.demos(work, protocol, task, s["difficulty"], s["demos"])
+    protocol = with_points(protocol, variant.num_points)
+    data = cells.demos(work, protocol, task, s["difficulty"], s["demos"], name=dataset_name(task, s, variant))
     out = work / "parity" / f"{name}__seed{seed}__{task}__{s['difficulty']}_{s['demos']}demos_{s['steps']}steps"
     checkpoint, seconds = cells.lerobot_train(
         work, protocol, out, s["steps"], train_flags(protocol, variant, seed, s["demos"]), data
