@@ -2,17 +2,22 @@
 
     .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --seeds 0 1 2 --jobs 2
     .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --variants hemidiff_rgb_no_ema --seeds 0
+    .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --variants pointcloud_dp3 --seeds 0 \
+        --perturbations lighting
     .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --report-only
 
 Every variant trains with `lerobot-train` on the protocol's calibrated setting of its first task (difficulty, demos,
-steps; the same `hemidiff-demos` dataset as the runner's cells) with `--seed=<seed>`, and is evaluated by lerobot-eval
-on the protocol's fixed evaluation seeds. A HemiDiff variant is one expert trained alone and evaluated unguided
-(`coordination_lambda=0`): the RGB expert with LeRobot diffusion's random crop (the DP analog), or the DP3-style
-point-cloud expert (xyz only, the env's workspace-cropped, farthest-point-sampled cloud; the DP3 analog); an ablation
-variant changes one thing of the RGB expert. The spread between training seeds says how large a gap must be before it means anything; variants are compared
-with LeRobot diffusion on the same training seed and evaluation seeds (exact McNemar, per seed and pooled over seeds).
-Resumable: a (variant, seed) cell in parity.json is never redone. Writes parity.json and parity.md under
-benchmarks/results/reproduce/<protocol>/ after every cell.
+steps; the same `hemidiff-demos` dataset as the runner's cells, or the same demos recorded with a cloud of the
+variant's own size) with `--seed=<seed>`, and is evaluated by lerobot-eval on the protocol's fixed evaluation seeds,
+and under each `--perturbations` (the protocol's robustness perturbations, by name). A HemiDiff variant is one expert
+trained alone and evaluated unguided (`coordination_lambda=0`): the RGB expert with LeRobot diffusion's random crop
+(the DP analog) or an ablation of it, or a point-cloud expert: the DP3 analog (xyz only, the env's 1,024 points
+cropped above the table, 512 kept by farthest-point sampling) and its ablations (colour, cloud size, crop,
+augmentation). The spread between training seeds says how large a gap must be before it means anything; variants
+are compared with LeRobot diffusion on the same training seed and evaluation seeds (exact McNemar, per seed and
+pooled over seeds). Resumable: a (variant, seed) cell in parity.json is never redone; a missing perturbation is
+evaluated on its checkpoint. Writes parity.json and parity.md under benchmarks/results/reproduce/<protocol>/ after
+every cell.
 """
 
 from __future__ import annotations
@@ -97,11 +102,8 @@ VARIANTS: dict[str, Variant] = {
     "diffusion": Variant("LeRobot diffusion, RGB (the reference)", "diffusion"),
     "hemidiff_rgb": _hemidiff("HemiDiff, one RGB expert trained alone"),
     "hemidiff_rgb_no_ema": _hemidiff("HemiDiff RGB expert, no EMA", "--policy.use_ema=false"),
-    "hemidiff_pointcloud_dp3": _hemidiff("HemiDiff, one DP3-style point-cloud expert (xyz only) trained alone",
-                                         "--policy.experts=" + json.dumps([{"name": "pointcloud",
-                                                                            "modality": "pointcloud",
-                                                                            "point_channels": "xyz"}])),
     "pointcloud_all_128": _pointcloud("point cloud: xyz + rgb, the env's 128 points (the protocol's expert)"),
+    "pointcloud_xyz_128": _pointcloud("point cloud: xyz, the env's 128 points", point_channels="xyz"),
     "pointcloud_xyz_512_crop_128": _pointcloud("point cloud: xyz, 512 points cropped above the table, 128 kept", 512,
                                                point_channels="xyz", workspace_box=ABOVE_TABLE, num_points=128),
     "pointcloud_dp3": _dp3("point cloud (DP3 scale): xyz, 1,024 points cropped above the table, 512 kept"),
@@ -123,6 +125,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--protocol", default="cpu", help="a protocol name (benchmarks/protocols) or JSON path")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=["diffusion", "hemidiff_rgb"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2], help="training seeds (`--seed`)")
+    parser.add_argument("--perturbations", nargs="*", default=[],
+                        help="names of the protocol's robustness perturbations to evaluate every cell under too")
     parser.add_argument("--jobs", type=int, default=1, help="trainings and evaluations run at once")
     parser.add_argument("--report-only", action="store_true", help="rebuild parity.md from parity.json, run nothing")
     parser.add_argument("--workdir", type=Path, help="datasets, checkpoints, logs (default runs/reproduce/<protocol>)")
@@ -160,8 +164,11 @@ def dataset_name(task: str, s: dict, variant: Variant) -> str | None:
     return None if variant.num_points is None else f"{task}_{s['difficulty']}_{variant.num_points}points"
 
 
-def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict) -> dict:
-    """Train (resuming) and evaluate one (variant, seed); its per-episode outcomes, times and provenance."""
+def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict, perturbations=(),
+             done: dict | None = None) -> dict:
+    """Train (resuming) and evaluate one (variant, seed), nominally and under each of `perturbations` (names of the
+    protocol's robustness perturbations); its per-episode outcomes, times and provenance. `done`: the cell's earlier
+    record, whose evaluations on the same setting are kept."""
     variant = VARIANTS[name]
     span = records.Span()
     protocol = with_points(protocol, variant.num_points)
@@ -170,12 +177,57 @@ def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dic
     checkpoint, seconds = cells.lerobot_train(
         work, protocol, out, s["steps"], train_flags(protocol, variant, seed, s["demos"]), data
     )
-    result = cells.run_eval(
-        work, protocol, task, checkpoint, s["difficulty"], protocol["eval"]["episodes"],
-        label=f"parity_{name}_seed{seed}", flags=list(variant.eval_flags),
-        modalities=("rgb",) if variant.policy_type == "diffusion" else tuple(protocol["sensors"]["modalities"]),
-    )
-    return {**result, "train_seconds": seconds, "setting": s, "task": task, **span.finish()}
+
+    def evaluate(perturbation: str | None) -> dict:
+        return cells.run_eval(
+            work, protocol, task, checkpoint, s["difficulty"], protocol["eval"]["episodes"],
+            label=f"parity_{name}_seed{seed}", flags=list(variant.eval_flags),
+            modalities=("rgb",) if variant.policy_type == "diffusion" else tuple(protocol["sensors"]["modalities"]),
+            perturbation=perturbation,
+        )
+
+    cell = done if done and done.get("setting") == s else None
+    if cell is None:
+        cell = {**evaluate(None), "train_seconds": seconds, "setting": s, "task": task, **span.finish()}
+    for perturbation in perturbations:
+        if perturbation not in cell.get("perturbed", {}):
+            cell.setdefault("perturbed", {})[perturbation] = evaluate(perturbation)
+    return cell
+
+
+def missing(cell: dict | None, s: dict, perturbations) -> bool:
+    """Whether a (variant, seed) cell lacks its training on setting `s` or one of `perturbations`' evaluations."""
+    return cell is None or cell.get("setting") != s or any(p not in cell.get("perturbed", {}) for p in perturbations)
+
+
+def perturbed_lines(cells_: dict, seeds: list[int]) -> list[str]:
+    """Each variant under each perturbation its cells were evaluated on, beside its own nominal success on the same
+    training and evaluation seeds (exact McNemar, pooled over seeds)."""
+    rows = []
+    for name, per_seed in cells_.items():
+        for perturbation in sorted({p for c in per_seed.values() for p in c.get("perturbed", {})}):
+            counts, nominal, perturbed = [], [], []
+            for seed in seeds:
+                c = per_seed.get(str(seed))
+                if c is None or perturbation not in c.get("perturbed", {}):
+                    counts.append("-")
+                    continue
+                p = c["perturbed"][perturbation]
+                counts.append(f"{p['successes']}/{p['n']} (nominal {c['successes']}/{c['n']})")
+                nominal += c["per_episode"]
+                perturbed += p["per_episode"]
+            t = mcnemar_exact(perturbed, nominal)
+            pooled = (f"{sum(perturbed)} vs {sum(nominal)} of {len(nominal)}: {t['a_only']} / {t['b_only']}, "
+                      f"p={t['p_value']:.2g}")
+            rows.append(f"| {VARIANTS.get(name, Variant(name, '')).label} | {perturbation} | " + " | ".join(counts)
+                        + f" | {pooled} |")
+    if not rows:
+        return []
+    return ["", "Under the protocol's perturbations, against the same checkpoint's nominal success (exact McNemar: "
+            "episodes solved only perturbed / only nominal, p; pooled over seeds). No training saw these "
+            "perturbations.", "",
+            "| variant | perturbation | " + " | ".join(f"seed {s}" for s in seeds) + " | pooled |",
+            "|---|---|" + "---|" * (len(seeds) + 1), *rows]
 
 
 def markdown(ledger: dict) -> str:
@@ -222,6 +274,7 @@ def markdown(ledger: dict) -> str:
         pooled = mcnemar_exact(a_all, b_all) if a_all else None
         pooled_text = f"{sum(a_all)} vs {sum(b_all)} of {len(a_all)}: {pooled['a_only']} / {pooled['b_only']}, p={pooled['p_value']:.2g}" if pooled else "-"
         lines.append(f"| {VARIANTS.get(name, Variant(name, '')).label} | " + " | ".join(row) + f" | {pooled_text} |")
+    lines += perturbed_lines(cells_, seeds)
     lines += ["", "Between training seeds of one variant, on the same evaluation seeds:", ""]
     for name, per_seed in cells_.items():
         done = sorted(per_seed, key=int)
@@ -267,12 +320,16 @@ def main(argv: list[str] | None = None) -> None:
             print(f"parity: {message}", flush=True)
 
     todo = [(v, seed) for seed in args.seeds for v in args.variants
-            if ledger["cells"].get(v, {}).get(str(seed), {}).get("setting") != s]
-    cells.demos(work, protocol, task, s["difficulty"], s["demos"])
+            if missing(ledger["cells"].get(v, {}).get(str(seed)), s, args.perturbations)]
+    # every dataset once, before the cells run in parallel (two recordings of one dataset would write the same files)
+    for points in dict.fromkeys([None, *(VARIANTS[v].num_points for v, _ in todo)]):
+        cells.demos(work, with_points(protocol, points), task, s["difficulty"], s["demos"],
+                    name=dataset_name(task, s, Variant("", "", num_points=points)))
 
     def complete(v: str, seed: int) -> None:
         try:
-            result = run_cell(work, protocol, v, seed, task, s)
+            result = run_cell(work, protocol, v, seed, task, s, args.perturbations,
+                              ledger["cells"].get(v, {}).get(str(seed)))
         except RuntimeError as err:
             print(f"parity: {v} seed {seed} FAILED: {err}", flush=True)
             return

@@ -1,0 +1,66 @@
+"""benchmarks.reproduce.parity: the point-cloud ablation's variants are valid experts on clouds of their own size,
+and a cell is evaluated under each asked perturbation once, beside its own nominal success."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from benchmarks.reproduce import cells, parity
+from benchmarks.reproduce.__main__ import load_protocol
+from lerobot_hemidiff import ExpertSpec
+
+PROTOCOL, _ = load_protocol("cpu")
+SETTING = {"difficulty": "easy", "demos": 3, "steps": 2}
+POINT_CLOUD_VARIANTS = [name for name in parity.VARIANTS if name.startswith("pointcloud_")]
+
+
+def experts_of(flags: list[str]) -> list[dict]:
+    return json.loads(next(f for f in flags if f.startswith("--policy.experts=")).split("=", 1)[1])
+
+
+@pytest.mark.parametrize("name", POINT_CLOUD_VARIANTS)
+def test_a_point_cloud_variant_is_one_valid_point_cloud_expert_sampling_no_more_points_than_the_env_gives(name):
+    variant = parity.VARIANTS[name]
+    protocol = parity.with_points(PROTOCOL, variant.num_points)
+    [expert] = experts_of(parity.train_flags(protocol, variant, 0, 3))
+    spec = ExpertSpec(**expert)  # validates every field
+    assert spec.modality == "pointcloud" and variant.eval_flags == ("--policy.coordination_lambda=0",)
+    assert (spec.num_points or 0) <= protocol["sensors"]["num_points"]
+    assert cells.sensor_args(protocol, "--env.", ["pointcloud"])[-1] == f"--env.num_points={protocol['sensors']['num_points']}"
+
+
+def test_only_variants_on_another_cloud_size_get_demos_of_their_own():
+    assert parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS["pointcloud_all_128"]) is None
+    assert parity.with_points(PROTOCOL, None) is PROTOCOL
+    assert parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS["pointcloud_dp3"]) == "LiftTray-v0_easy_1024points"
+    assert parity.with_points(PROTOCOL, 1024)["sensors"] == {**PROTOCOL["sensors"], "num_points": 1024}
+    dp3 = experts_of(parity.train_flags(PROTOCOL, parity.VARIANTS["pointcloud_dp3"], 0, 3))[0]
+    assert dp3["workspace_box"][0][2] > 0 and dp3["point_channels"] == "xyz" and dp3["num_points"] == 512
+    assert "workspace_box" in experts_of(parity.train_flags(PROTOCOL, parity.VARIANTS["pointcloud_dp3_table"], 0, 3))[0]
+
+
+def test_a_cell_is_evaluated_nominally_then_under_each_missing_perturbation_and_keeps_what_it_has(tmp_path,
+                                                                                                 monkeypatch):
+    evaluated, trained = [], []
+    monkeypatch.setattr(cells, "demos", lambda work, protocol, task, difficulty, n, name=None: tmp_path / str(name))
+    monkeypatch.setattr(cells, "lerobot_train", lambda work, protocol, out, steps, flags, data: trained.append(
+        (protocol["sensors"]["num_points"], data.name)) or (out / "ckpt", None))
+
+    def run_eval(work, protocol, task, checkpoint, difficulty, episodes, *, label, modalities, flags, perturbation):
+        evaluated.append(perturbation)
+        outcome = [True, False] if perturbation is None else [False, False]
+        return {"successes": sum(outcome), "n": 2, "per_episode": outcome}
+
+    monkeypatch.setattr(cells, "run_eval", run_eval)
+    cell = parity.run_cell(tmp_path, PROTOCOL, "pointcloud_dp3", 0, "LiftTray-v0", SETTING, ["lighting"])
+    assert evaluated == [None, "lighting"] and trained == [(1024, "LiftTray-v0_easy_1024points")]
+    assert cell["successes"] == 1 and cell["perturbed"]["lighting"]["successes"] == 0
+    assert not parity.missing(cell, SETTING, ["lighting"]) and parity.missing(cell, SETTING, ["lighting", "occlusion"])
+    assert parity.missing(cell, {**SETTING, "steps": 3}, [])
+    again = parity.run_cell(tmp_path, PROTOCOL, "pointcloud_dp3", 0, "LiftTray-v0", SETTING, ["lighting", "occlusion"],
+                            cell)
+    assert evaluated == [None, "lighting", "occlusion"] and set(again["perturbed"]) == {"lighting", "occlusion"}
+    report = parity.markdown({"protocol": "cpu", "cells": {"pointcloud_dp3": {"0": again}}})
+    assert "| lighting | 0/2 (nominal 1/2) | 0 vs 1 of 2: 0 / 1, p=1 |" in report
