@@ -1,6 +1,7 @@
 """The result tables and values of README.md, docs/ and benchmarks/README.md are what benchmarks/results/ renders;
-every other figure quoted beside a results or protocol file is in that file; every result file is in the shared
-schema; benchmark code never writes to git; the README fits a newcomer's first read."""
+every other figure quoted beside a results or protocol file (or in a table its introduction cites one beside) is in
+that file; every result file is in the shared schema; benchmark code never writes to git; the README fits a newcomer's
+first read and docs/ prose fits 120 columns."""
 
 import json
 import re
@@ -121,10 +122,13 @@ def file_values(cited: str) -> set[float]:
 
 def figures_not_in_their_files(text: str, document: str) -> list[str]:
     """Each figure of a paragraph that names results or protocol files, that none of those files holds (at the
-    figure's precision, in one of `SCALES`)."""
-    missing = []
+    figure's precision, in one of `SCALES`). A table that names no file answers to the paragraph that introduces it."""
+    missing, before = [], []
     for para in paragraphs(text):
         cited = CITED.findall(para)
+        if not cited and para.lstrip().startswith("|"):
+            cited = before
+        before = cited
         if not cited:
             continue
         values = set().union(*(file_values(c) for c in cited))
@@ -152,8 +156,32 @@ def test_a_figure_that_disagrees_with_its_results_file_is_named():
     assert figures_not_in_their_files(stale.replace("0.61", "0.56").replace("10.9", "11.2"), "x.md") == []
 
 
+def test_a_table_is_checked_against_the_file_its_introduction_names():
+    intro = "Frame-store reads ([data loading](../benchmarks/results/data_loading/report.md)):"
+    table = "| cameras | ms |\n|---|---|\n| 2 at 96x128 | 0.61 |"
+    assert figures_not_in_their_files(f"{intro}\n\n{table}", "x.md") == [
+        "x.md: 0.61 (beside ['benchmarks/results/data_loading/report.md'])"]
+    assert figures_not_in_their_files(f"{intro}\n\n{table.replace('0.61', '0.56')}", "x.md") == []
+    assert figures_not_in_their_files(f"No file here.\n\n{table}", "x.md") == []
+
+
 def test_the_readme_fits_a_first_read():
     lines = (ROOT / "README.md").read_text().splitlines()
     assert len(lines) <= 200
     long = [n for n, line in enumerate(lines, 1) if len(line) > 120 and not line.startswith("|") and "](" not in line]
     assert long == [], f"README.md lines over 120 characters: {long}"
+
+
+def test_docs_prose_fits_120_columns():
+    """Prose lines of docs/ fit 120 columns; tables, code, generated blocks and values, links and a command quoted
+    whole on its own line are left as they are."""
+    long = []
+    for doc in sorted((ROOT / "docs").glob("*.md")):
+        text = re.sub(r"```.*?```|<!-- results:.*?<!-- /results -->", lambda m: "\n" * m[0].count("\n"),
+                      doc.read_text(), flags=re.DOTALL)
+        for n, line in enumerate(text.splitlines(), 1):
+            words = line.strip()
+            if len(line) > 120 and not words.startswith("|") and "](" not in line and "<!-- value:" not in line \
+                    and not (words.startswith("`") and words.endswith("`")):
+                long.append(f"docs/{doc.name}:{n}")
+    assert long == [], f"docs/ prose lines over 120 characters: {long}"
