@@ -1,5 +1,5 @@
 """The result tables and values of README.md, docs/ and benchmarks/README.md are what benchmarks/results/ renders;
-every other figure quoted beside a results or protocol file (or in a table its introduction cites one beside) is in
+every other figure quoted beside a results or protocol file (or in a table whose introduction names one) is in
 that file; every result file is in the shared schema; benchmark code never writes to git; the README fits a newcomer's
 first read and docs/ prose fits 120 columns."""
 
