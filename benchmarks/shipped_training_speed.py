@@ -36,7 +36,7 @@ from pathlib import Path
 from benchmarks import aloha, runner, schema
 from benchmarks.reproduce import cells
 from benchmarks.reproduce.__main__ import load_protocol
-from benchmarks.training_speed import LOG_LINE, SUITE, TITLE, matmul_gflops
+from benchmarks.training_speed import SUITE, TITLE, logged_meters, matmul_gflops
 from lerobot_hemidiff.modeling_hemidiff import native_cpu_bf16
 from lerobot_hemidiff.workflows.main_job import CONFIG_DIR, MainJob, MainJobOptions, demo_command
 
@@ -97,21 +97,10 @@ def dataset_flags(data: Path) -> list[str]:
 def train_run(config: Shipped, data: Path, flags: list[str], args, work: Path) -> dict:
     """lerobot-train for `args.steps` steps with the config's flags; its meters averaged after the first window."""
     out = work / "train" / re.sub(r"[^a-z0-9]+", "_", config.name.lower())
-    windows = []
-
-    def meters(line: str, now: float) -> None:
-        if match := LOG_LINE.search(line):
-            windows.append((now, *map(float, match.groups()[1:])))
-
     cmd = [runner.BIN / "lerobot-train", *flags, *dataset_flags(data), f"--steps={args.steps}",
            f"--log_freq={args.log_freq}", "--save_checkpoint=false", f"--output_dir={out}"]
-    runner.run(cmd, log=out.with_suffix(".log"), on_line=meters)
-    if len(windows) < 2:
-        raise RuntimeError(f"{config.name}: fewer than 2 logging windows in {out.with_suffix('.log')}")
-    later = windows[1:]
-    return {"ms_per_step": 1e3 * (later[-1][0] - windows[0][0]) / (args.log_freq * len(later)),
-            "data_ms": 1e3 * sum(w[3] for w in later) / len(later),
-            "update_ms": 1e3 * sum(w[2] for w in later) / len(later)}
+    meters, _ = logged_meters(cmd, out.with_suffix(".log"), args.log_freq)
+    return meters
 
 
 def parsed(flags: list[str]):

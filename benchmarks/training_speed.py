@@ -108,6 +108,25 @@ def record_dataset(root: Path, flags: list[str], episodes: int) -> None:
                 "--difficulty", MAIN_JOB.difficulty, "--seed", "0", *MAIN_JOB.crop_flags(), *flags])
 
 
+def logged_meters(cmd: list, log: Path, log_freq: int, env: dict | None = None) -> tuple[dict, runner.Finished]:
+    """Run lerobot-train `cmd` (logging every `log_freq` steps); its ms per step (wall time between its log lines) and
+    its own data / update meters averaged over every logging window after the first (start-up), and the last
+    window's loss."""
+    windows = []
+
+    def meters(line: str, now: float) -> None:
+        if match := LOG_LINE.search(line):
+            windows.append((now, *map(float, match.groups()[1:])))
+
+    done = runner.run(cmd, log=log, env=env, on_line=meters)
+    if len(windows) < 2:
+        raise RuntimeError(f"fewer than 2 logging windows in lerobot-train's output ({log}):\n{''.join(done.tail)}")
+    later = windows[1:]
+    return {"ms_per_step": 1e3 * (later[-1][0] - windows[0][0]) / (log_freq * len(later)),
+            "data_ms": 1e3 * sum(w[3] for w in later) / len(later),
+            "update_ms": 1e3 * sum(w[2] for w in later) / len(later), "loss_last_window": later[-1][1]}, done
+
+
 def train_run(name: str, root: Path, loader: str, workers: int, flags: list[str], args, work: Path) -> dict:
     """One lerobot-train run; the meters of every logging window after the first, averaged."""
     out = work / "train" / re.sub(r"[^a-z0-9]+", "_", name.lower())
@@ -118,25 +137,10 @@ def train_run(name: str, root: Path, loader: str, workers: int, flags: list[str]
         "--save_checkpoint=false", f"--num_workers={workers}", "--seed=0", f"--output_dir={out}",
         "--wandb.enable=false", *flags,
     ]
-    windows = []
-
-    def meters(line: str, now: float) -> None:
-        if match := LOG_LINE.search(line):
-            windows.append((now, *map(float, match.groups()[1:])))
-
-    done = runner.run(cmd, log=out.with_suffix(".log"), env={"HEMIDIFF_FAST_DATASET": "1" if loader == "fast" else "0"},
-                      on_line=meters)
-    if len(windows) < 2:
-        raise RuntimeError(f"{name}: fewer than 2 logging windows in lerobot-train's output:\n{''.join(done.tail)}")
-    later = windows[1:]
-    ms_step = 1e3 * (later[-1][0] - windows[0][0]) / (args.log_freq * len(later))
-    return {
-        "name": name, "dataset": root.name, "loader": loader, "num_workers": workers, "flags": flags,
-        "ms_per_step": ms_step, "samples_per_s": args.batch_size / ms_step * 1e3,
-        "data_ms": 1e3 * sum(w[3] for w in later) / len(later),
-        "update_ms": 1e3 * sum(w[2] for w in later) / len(later),
-        "loss_last_window": later[-1][1], "wall_s": done.seconds,
-    }
+    meters, done = logged_meters(cmd, out.with_suffix(".log"), args.log_freq,
+                                 env={"HEMIDIFF_FAST_DATASET": "1" if loader == "fast" else "0"})
+    return {"name": name, "dataset": root.name, "loader": loader, "num_workers": workers, "flags": flags, **meters,
+            "samples_per_s": args.batch_size / meters["ms_per_step"] * 1e3, "wall_s": done.seconds}
 
 
 def update_costs(roots: dict[str, Path], batch_size: int, repeats: int) -> list[dict]:
