@@ -32,9 +32,9 @@ def test_a_point_cloud_variant_is_one_valid_point_cloud_expert_sampling_no_more_
 
 
 def test_only_variants_on_another_cloud_size_get_demos_of_their_own():
-    assert parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS["pointcloud_all_128"]) is None
+    assert parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS["pointcloud_all_128"].num_points) is None
     assert parity.with_points(PROTOCOL, None) is PROTOCOL
-    assert parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS["pointcloud_dp3"]) == "LiftTray-v0_easy_1024points"
+    assert parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS["pointcloud_dp3"].num_points) == "LiftTray-v0_easy_1024points"
     assert parity.with_points(PROTOCOL, 1024)["sensors"] == {**PROTOCOL["sensors"], "num_points": 1024}
     dp3 = experts_of(parity.train_flags(PROTOCOL, parity.VARIANTS["pointcloud_dp3"], 0, 3))[0]
     assert dp3["workspace_box"][0][2] > 0 and dp3["point_channels"] == "xyz" and dp3["num_points"] == 512

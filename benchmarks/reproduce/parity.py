@@ -159,9 +159,9 @@ def with_points(protocol: dict, num_points: int | None) -> dict:
     return protocol if num_points is None else {**protocol, "sensors": {**protocol["sensors"], "num_points": num_points}}
 
 
-def dataset_name(task: str, s: dict, variant: Variant) -> str | None:
-    """The demos' folder name for a variant on clouds of its own size (None: the runner's shared dataset)."""
-    return None if variant.num_points is None else f"{task}_{s['difficulty']}_{variant.num_points}points"
+def dataset_name(task: str, s: dict, num_points: int | None) -> str | None:
+    """The demos' folder name for clouds of `num_points` points (None: the runner's shared dataset)."""
+    return None if num_points is None else f"{task}_{s['difficulty']}_{num_points}points"
 
 
 def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict, perturbations=(),
@@ -172,7 +172,8 @@ def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dic
     variant = VARIANTS[name]
     span = records.Span()
     protocol = with_points(protocol, variant.num_points)
-    data = cells.demos(work, protocol, task, s["difficulty"], s["demos"], name=dataset_name(task, s, variant))
+    data = cells.demos(work, protocol, task, s["difficulty"], s["demos"],
+                       name=dataset_name(task, s, variant.num_points))
     out = work / "parity" / f"{name}__seed{seed}__{task}__{s['difficulty']}_{s['demos']}demos_{s['steps']}steps"
     checkpoint, seconds = cells.lerobot_train(
         work, protocol, out, s["steps"], train_flags(protocol, variant, seed, s["demos"]), data
@@ -324,7 +325,7 @@ def main(argv: list[str] | None = None) -> None:
     # every dataset once, before the cells run in parallel (two recordings of one dataset would write the same files)
     for points in dict.fromkeys([None, *(VARIANTS[v].num_points for v, _ in todo)]):
         cells.demos(work, with_points(protocol, points), task, s["difficulty"], s["demos"],
-                    name=dataset_name(task, s, Variant("", "", num_points=points)))
+                    name=dataset_name(task, s, points))
 
     def complete(v: str, seed: int) -> None:
         try:
