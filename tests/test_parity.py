@@ -23,19 +23,41 @@ def experts_of(flags: list[str]) -> list[dict]:
 @pytest.mark.parametrize("name", POINT_CLOUD_VARIANTS)
 def test_a_point_cloud_variant_is_one_valid_point_cloud_expert_sampling_no_more_points_than_the_env_gives(name):
     variant = parity.VARIANTS[name]
-    protocol = parity.with_points(PROTOCOL, variant.num_points)
+    protocol = parity.with_sensors(PROTOCOL, variant.sensors)
     [expert] = experts_of(parity.train_flags(protocol, variant, 0, 3))
     spec = ExpertSpec(**expert)  # validates every field
     assert spec.modality == "pointcloud" and variant.eval_flags == ("--policy.coordination_lambda=0",)
     assert (spec.num_points or 0) <= protocol["sensors"]["num_points"]
-    assert cells.sensor_args(protocol, "--env.", ["pointcloud"])[-1] == f"--env.num_points={protocol['sensors']['num_points']}"
+    env_points = protocol["sensors"]["num_points"]
+    assert f"--env.num_points={env_points}" in cells.sensor_args(protocol, "--env.", ["pointcloud"])
 
 
-def test_only_variants_on_another_cloud_size_get_demos_of_their_own():
-    assert parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS["pointcloud_all_128"].num_points) is None
-    assert parity.with_points(PROTOCOL, None) is PROTOCOL
-    assert parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS["pointcloud_dp3"].num_points) == "LiftTray-v0_easy_1024points"
-    assert parity.with_points(PROTOCOL, 1024)["sensors"] == {**PROTOCOL["sensors"], "num_points": 1024}
+def test_only_variants_on_other_sensors_get_demos_of_their_own():
+    def name(variant):
+        return parity.dataset_name("LiftTray-v0", SETTING, parity.VARIANTS[variant].sensors)
+
+    assert name("pointcloud_all_128") is None and parity.with_sensors(PROTOCOL, {}) is PROTOCOL
+    assert name("pointcloud_dp3") == "LiftTray-v0_easy_1024points"
+    assert name("pointcloud_env_crop_512_96x128") == "LiftTray-v0_easy_512points_above_table_96x128"
+    assert parity.with_sensors(PROTOCOL, {"num_points": 1024})["sensors"] == {**PROTOCOL["sensors"], "num_points": 1024}
+    with pytest.raises(ValueError, match="not \\['cameras'\\]"):
+        parity.with_sensors(PROTOCOL, {"cameras": ["top", "left_wrist"]})
+
+
+def test_an_env_cropped_variant_records_and_evaluates_with_the_env_cropping_above_the_table_before_sampling():
+    variant = parity.VARIANTS["pointcloud_env_crop_128"]
+    protocol = parity.with_sensors(PROTOCOL, variant.sensors)
+    box = parity.ABOVE_TABLE
+    demos = [str(a) for a in cells.sensor_args(protocol, "--", ["pointcloud"])]
+    assert demos[demos.index("--workspace-box") + 1:] == [str(v) for v in [*box[0], *box[1]]]
+    evaluation = cells.sensor_args(protocol, "--env.", ["pointcloud"])
+    assert evaluation[-1] == f"--env.workspace_box={json.dumps(box, separators=(',', ':'))}"
+    from lerobot_hemidiff.env_config import BimanualEnvConfig
+
+    assert BimanualEnvConfig(workspace_box=json.loads(evaluation[-1].split("=", 1)[1])).workspace_box == box
+    [expert] = experts_of(parity.train_flags(protocol, variant, 0, 3))
+    assert expert == {"name": "pointcloud", "modality": "pointcloud", "point_channels": "xyz"}
+    assert not any(a.startswith("--env.workspace_box") for a in cells.sensor_args(PROTOCOL, "--env.", ["pointcloud"]))
     dp3 = experts_of(parity.train_flags(PROTOCOL, parity.VARIANTS["pointcloud_dp3"], 0, 3))[0]
     assert dp3["workspace_box"][0][2] > 0 and dp3["point_channels"] == "xyz" and dp3["num_points"] == 512
     assert "workspace_box" in experts_of(parity.train_flags(PROTOCOL, parity.VARIANTS["pointcloud_dp3_table"], 0, 3))[0]

@@ -49,6 +49,7 @@ def difficulty_arg(protocol: dict, task: str, name: str) -> str:
 def sensor_args(protocol: dict, flag: str, modalities) -> list[str]:
     """The sensor settings of a protocol as `hemidiff-demos` (flag '--') or `lerobot-eval` (flag '--env.') options."""
     s = protocol["sensors"]
+    box = s.get("workspace_box")  # the env's point-cloud crop, applied before its farthest-point sampling
     if flag == "--":
         return [
             "--modalities",
@@ -59,12 +60,14 @@ def sensor_args(protocol: dict, flag: str, modalities) -> list[str]:
             *s["image_size"],
             "--num-points",
             s["num_points"],
+            *(["--workspace-box", *box[0], *box[1]] if box else []),
         ]
     return [
         f"--env.modalities=[{','.join(modalities)}]",
         f"--env.cameras=[{','.join(s['cameras'])}]",
         f"--env.image_size=[{','.join(map(str, s['image_size']))}]",
         f"--env.num_points={s['num_points']}",
+        *([f"--env.workspace_box={json.dumps([list(box[0]), list(box[1])], separators=(',', ':'))}"] if box else []),
     ]
 
 

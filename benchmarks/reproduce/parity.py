@@ -27,7 +27,7 @@ import json
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from gym_bimanual.constants import WORKSPACE_BOX
@@ -53,8 +53,9 @@ class Variant:
     flags: tuple[str, ...] = ()
     """lerobot-train flags; `{experts}` stands for `rgb_expert(protocol)`."""
     eval_flags: tuple[str, ...] = ()
-    num_points: int | None = None
-    """Points per cloud the env gives this variant's demos and evaluation (None: the protocol's `num_points`)."""
+    sensors: dict = field(default_factory=dict)
+    """The protocol's `sensors` fields this variant's demos and evaluation change (`SENSOR_FIELDS`): another
+    `num_points`, `image_size`, or an env `workspace_box` (the env crops its cloud before farthest-point sampling)."""
 
 
 LEROBOT_DIFFUSION_OPTIMIZER = (
@@ -72,10 +73,10 @@ LEROBOT_NORMALIZATION = ("--policy.normalization_min_range=0", "--policy.normali
 """HemiDiff's normalisation without its floors on narrow ranges and small standard deviations: LeRobot's."""
 
 
-def _hemidiff(label: str, *flags: str, num_points: int | None = None) -> Variant:
+def _hemidiff(label: str, *flags: str, sensors: dict | None = None) -> Variant:
     """A single HemiDiff expert evaluated unguided: the RGB expert (`rgb_expert`) unless `flags` give experts."""
     experts = () if any(f.startswith("--policy.experts=") for f in flags) else ("--policy.experts={experts}",)
-    return Variant(label, "hemidiff", (*experts, *flags), ("--policy.coordination_lambda=0",), num_points)
+    return Variant(label, "hemidiff", (*experts, *flags), ("--policy.coordination_lambda=0",), dict(sensors or {}))
 
 
 ABOVE_TABLE = [[*WORKSPACE_BOX[0][:2], 0.008], list(WORKSPACE_BOX[1])]
@@ -85,10 +86,18 @@ POINT_AUGMENTATION = {"point_jitter_std": 0.002, "point_dropout": 0.1}
 it would move the scene against the absolute joint-position actions."""
 
 
-def _pointcloud(label: str, env_points: int | None = None, **fields) -> Variant:
-    """A single point-cloud expert (`ExpertSpec` fields `fields`) trained alone, on clouds of `env_points` points."""
+def _pointcloud(label: str, env_points: int | None = None, sensors: dict | None = None, **fields) -> Variant:
+    """A single point-cloud expert (`ExpertSpec` fields `fields`) trained alone, on clouds of `env_points` points
+    (None: the protocol's) and the other `sensors` changes."""
     expert = {"name": "pointcloud", "modality": "pointcloud", **fields}
-    return _hemidiff(label, "--policy.experts=" + json.dumps([expert]), num_points=env_points)
+    sensors = {**({"num_points": env_points} if env_points else {}), **(sensors or {})}
+    return _hemidiff(label, "--policy.experts=" + json.dumps([expert]), sensors=sensors)
+
+
+def _env_cropped(label: str, env_points: int, **sensors) -> Variant:
+    """An xyz point-cloud expert on the env's cloud cropped above the table BEFORE its farthest-point sampling to
+    `env_points` (DP3's order: every point on the scene above the table), read whole; `sensors`: other changes."""
+    return _pointcloud(label, env_points, {"workspace_box": ABOVE_TABLE, **sensors}, point_channels="xyz")
 
 
 def _dp3(label: str, **fields) -> Variant:
@@ -112,6 +121,9 @@ VARIANTS: dict[str, Variant] = {
     "pointcloud_dp3_rgb": _dp3("point cloud (DP3 scale) with colour: xyz + rgb", point_channels="all"),
     "pointcloud_dp3_augmented": _dp3("point cloud (DP3 scale) with augmentation (2 mm jitter, 10% dropout)",
                                      **POINT_AUGMENTATION),
+    "pointcloud_env_crop_128": _env_cropped("point cloud: xyz, the env's 128 points sampled above the table", 128),
+    "pointcloud_env_crop_512_96x128": _env_cropped(
+        "point cloud: xyz, the env's 512 points sampled above the table, from 96x128 depth", 512, image_size=[96, 128]),
     "hemidiff_rgb_lerobot_optim": _hemidiff("HemiDiff RGB expert, no EMA, LeRobot diffusion's Adam and LR schedule",
                                             "--policy.use_ema=false", *LEROBOT_DIFFUSION_OPTIMIZER,
                                             *LEROBOT_NORMALIZATION),
@@ -154,14 +166,28 @@ def train_flags(protocol: dict, variant: Variant, seed: int, demos: int) -> list
     return [*flags, *own, f"--seed={seed}", f"--dataset.episodes=[{','.join(map(str, range(demos)))}]"]
 
 
-def with_points(protocol: dict, num_points: int | None) -> dict:
-    """The protocol with the env giving `num_points` points per cloud (None: unchanged)."""
-    return protocol if num_points is None else {**protocol, "sensors": {**protocol["sensors"], "num_points": num_points}}
+SENSOR_FIELDS = {
+    "num_points": lambda n: f"{n}points",
+    "workspace_box": lambda box: "above_table" if box == ABOVE_TABLE else "box_" + "_".join(map("{:g}".format,
+                                                                                                sum(box, []))),
+    "image_size": lambda size: "x".join(map(str, size)),
+}
+"""The protocol's sensor fields a variant may change, each with its part of the variant's dataset name."""
 
 
-def dataset_name(task: str, s: dict, num_points: int | None) -> str | None:
-    """The demos' folder name for clouds of `num_points` points (None: the runner's shared dataset)."""
-    return None if num_points is None else f"{task}_{s['difficulty']}_{num_points}points"
+def with_sensors(protocol: dict, sensors: dict) -> dict:
+    """The protocol with its `sensors` fields changed by `sensors` (unchanged, the same object, when empty)."""
+    unknown = set(sensors) - set(SENSOR_FIELDS)
+    if unknown:
+        raise ValueError(f"a variant may change the sensor fields {sorted(SENSOR_FIELDS)}, not {sorted(unknown)}")
+    return {**protocol, "sensors": {**protocol["sensors"], **sensors}} if sensors else protocol
+
+
+def dataset_name(task: str, s: dict, sensors: dict) -> str | None:
+    """The demos' folder name under the sensor changes `sensors` (None when there are none: the runner's shared
+    dataset)."""
+    parts = [SENSOR_FIELDS[k](sensors[k]) for k in SENSOR_FIELDS if k in sensors]
+    return "_".join([f"{task}_{s['difficulty']}", *parts]) if parts else None
 
 
 def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict, perturbations=(),
@@ -171,9 +197,8 @@ def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dic
     record, whose evaluations on the same setting are kept."""
     variant = VARIANTS[name]
     span = records.Span()
-    protocol = with_points(protocol, variant.num_points)
-    data = cells.demos(work, protocol, task, s["difficulty"], s["demos"],
-                       name=dataset_name(task, s, variant.num_points))
+    protocol = with_sensors(protocol, variant.sensors)
+    data = cells.demos(work, protocol, task, s["difficulty"], s["demos"], name=dataset_name(task, s, variant.sensors))
     out = work / "parity" / f"{name}__seed{seed}__{task}__{s['difficulty']}_{s['demos']}demos_{s['steps']}steps"
     checkpoint, seconds = cells.lerobot_train(
         work, protocol, out, s["steps"], train_flags(protocol, variant, seed, s["demos"]), data
@@ -323,9 +348,9 @@ def main(argv: list[str] | None = None) -> None:
     todo = [(v, seed) for seed in args.seeds for v in args.variants
             if missing(ledger["cells"].get(v, {}).get(str(seed)), s, args.perturbations)]
     # every dataset once, before the cells run in parallel (two recordings of one dataset would write the same files)
-    for points in dict.fromkeys([None, *(VARIANTS[v].num_points for v, _ in todo)]):
-        cells.demos(work, with_points(protocol, points), task, s["difficulty"], s["demos"],
-                    name=dataset_name(task, s, points))
+    datasets = {dataset_name(task, s, sensors): sensors for sensors in [{}, *(VARIANTS[v].sensors for v, _ in todo)]}
+    for folder, sensors in datasets.items():
+        cells.demos(work, with_sensors(protocol, sensors), task, s["difficulty"], s["demos"], name=folder)
 
     def complete(v: str, seed: int) -> None:
         try:
