@@ -1,5 +1,7 @@
-"""What the point-cloud expert is given to see, per sensor setting: the cloud's make-up, and how well a small encoder
-trained on the demos' few scenes locates the tray's handles in new ones.
+"""What the point-cloud expert sees per sensor setting, and how well an encoder locates the handles from 30 scenes.
+
+The cloud's make-up, and how precisely a small encoder trained on the demos' few scenes locates the tray's handles
+in new ones.
 
     MUJOCO_GL=egl .venv/bin/python -m benchmarks.pointcloud_diagnosis
 
