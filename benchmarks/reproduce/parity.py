@@ -7,17 +7,17 @@
     .venv/bin/python -m benchmarks.reproduce.parity --protocol cpu --report-only
 
 Every variant trains with `lerobot-train` on the protocol's calibrated setting of its first task (difficulty, demos,
-steps; the same `hemidiff-demos` dataset as the runner's cells, or the same demos recorded with a cloud of the
-variant's own size) with `--seed=<seed>`, and is evaluated by lerobot-eval on the protocol's fixed evaluation seeds,
-and under each `--perturbations` (the protocol's robustness perturbations, by name). A HemiDiff variant is one expert
-trained alone and evaluated unguided (`coordination_lambda=0`): the RGB expert with LeRobot diffusion's random crop
-(the DP analog) or an ablation of it, or a point-cloud expert: the DP3 analog (xyz only, the env's 1,024 points
-cropped above the table, 512 kept by farthest-point sampling) and its ablations (colour, cloud size, crop,
-augmentation). The spread between training seeds says how large a gap must be before it means anything; variants
-are compared with LeRobot diffusion on the same training seed and evaluation seeds (exact McNemar, per seed and
-pooled over seeds). Resumable: a (variant, seed) cell in parity.json is never redone; a missing perturbation is
-evaluated on its checkpoint. Writes parity.json and parity.md under benchmarks/results/reproduce/<protocol>/ after
-every cell.
+steps; the same `hemidiff-demos` dataset as the runner's cells, or the same demos recorded with the variant's own sensor
+settings: cloud size, image size, the env's crop box) with `--seed=<seed>`, and is evaluated by lerobot-eval on the
+protocol's fixed evaluation seeds, and under each `--perturbations` (the protocol's robustness perturbations, by name).
+A HemiDiff variant is one expert trained alone and evaluated unguided (`coordination_lambda=0`): the RGB expert with
+LeRobot diffusion's random crop (the DP analog) or an ablation of it, or a point-cloud expert: the DP3 analog (xyz only,
+the env's 1,024 points cropped above the table, 512 kept by farthest-point sampling) and its ablations (colour, cloud
+size, crop, augmentation, the env cropping before it samples, a 96x128 depth image). The spread between training seeds
+says how large a gap must be before it means anything; variants are compared with LeRobot diffusion on the same training
+seed and evaluation seeds (exact McNemar, per seed and pooled over seeds). Resumable: a (variant, seed) cell in
+parity.json is never redone; a missing perturbation is evaluated on its checkpoint. Writes parity.json and parity.md
+under benchmarks/results/reproduce/<protocol>/ after every cell.
 """
 
 from __future__ import annotations
