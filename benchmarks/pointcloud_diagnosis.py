@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from benchmarks import schema
+from benchmarks.reproduce.parity import ABOVE_TABLE
 
 SUITE = "pointcloud_diagnosis"
 TITLE = "What the point-cloud expert sees: the cloud's make-up and few-shot handle localisation"
@@ -51,19 +52,13 @@ NEW_SEED = 5000
 """First reset seed of the scenes the encoders are tested on (no demo or evaluation uses them)."""
 SETTINGS = {
     "protocol (48x64, 128 points, table kept)": ((48, 64), 128, None),
-    "48x64, 128 points sampled above the table": ((48, 64), 128, "above_table"),
-    "48x64, 512 points sampled above the table": ((48, 64), 512, "above_table"),
-    "96x128, 512 points sampled above the table": ((96, 128), 512, "above_table"),
+    "48x64, 128 points sampled above the table": ((48, 64), 128, ABOVE_TABLE),
+    "48x64, 512 points sampled above the table": ((48, 64), 512, ABOVE_TABLE),
+    "96x128, 512 points sampled above the table": ((96, 128), 512, ABOVE_TABLE),
 }
 """Setting -> (camera image size, points per cloud, the env's crop box: None = its default, which keeps the table)."""
 TABLE_TOP_BAND = 0.004
 """Points below this height (m) are on the table top (its surface is z = 0)."""
-
-
-def env_box(name: str | None):
-    from benchmarks.reproduce.parity import ABOVE_TABLE
-
-    return None if name is None else {"above_table": ABOVE_TABLE}[name]
 
 
 def make_env(image_size, num_points, box, modalities):
@@ -89,14 +84,12 @@ def scenes(env, seeds, key: str):
 
 def make_up(clouds: np.ndarray, poses: np.ndarray) -> dict:
     """Mean per cloud: distinct points, and points on the table top, the tray (plate and posts) and the posts."""
+    from gym_bimanual.geometry import quat_to_mat
     from gym_bimanual.tasks.lift_tray import PLATE_HALF, POST_HALF, POST_X
 
     counts = []
     for xyz, pose in zip(clouds, poses, strict=True):
-        rel = xyz - pose[:3]
-        yaw = 2 * np.arctan2(pose[6], pose[3])  # the tray only turns about z
-        c, s = np.cos(-yaw), np.sin(-yaw)
-        local = np.stack([c * rel[:, 0] - s * rel[:, 1], s * rel[:, 0] + c * rel[:, 1], rel[:, 2]], axis=1)
+        local = (xyz - pose[:3]) @ quat_to_mat(pose[3:])  # the tray's own frame
         margin = 0.005
         on_tray = ((np.abs(local[:, 0]) < POST_X + POST_HALF[0] + margin)
                    & (np.abs(local[:, 1]) < PLATE_HALF[1] + margin)
@@ -136,7 +129,6 @@ def point_inputs(clouds: np.ndarray, box) -> torch.Tensor:
 
 def image_inputs(images: np.ndarray) -> torch.Tensor:
     """(S, 1, 3, H, W) images scaled to about [-2, 2], as a mean-std normalisation does."""
-
     return ((torch.tensor(images).permute(0, 3, 1, 2).float() / 255 - 0.5) / 0.25)[:, None]
 
 
@@ -161,8 +153,7 @@ def main(argv: list[str] | None = None) -> None:
         return {"rmse_mm": ", ".join(f"{e:.1f}" for e in errors), "mean_rmse_mm": float(np.mean(errors))}
 
     rows = []
-    for label, (size, points, box_name) in SETTINGS.items():
-        box = env_box(box_name)
+    for label, (size, points, box) in SETTINGS.items():
         env = make_env(size, points, box, ("pointcloud",))
         train_clouds, train_y, _ = scenes(env, DEMO_SEEDS, "pointcloud")
         test_clouds, test_y, test_poses = scenes(env, test_seeds, "pointcloud")
