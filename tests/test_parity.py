@@ -40,8 +40,10 @@ def test_only_variants_on_other_sensors_get_demos_of_their_own():
     assert name("pointcloud_dp3") == "LiftTray-v0_easy_1024points"
     assert name("pointcloud_env_crop_512_96x128") == "LiftTray-v0_easy_512points_above_table_96x128"
     assert parity.with_sensors(PROTOCOL, {"num_points": 1024})["sensors"] == {**PROTOCOL["sensors"], "num_points": 1024}
-    with pytest.raises(ValueError, match="not \\['cameras'\\]"):
-        parity.with_sensors(PROTOCOL, {"cameras": ["top", "left_wrist"]})
+    assert name("pointcloud_env_crop_512_wrists") == "LiftTray-v0_easy_512points_above_table_top+left_wrist+right_wrist"
+    assert name("diffusion_wrists") == "LiftTray-v0_easy_top+left_wrist+right_wrist"
+    with pytest.raises(ValueError, match="not \\['fps'\\]"):
+        parity.with_sensors(PROTOCOL, {"fps": 20})
 
 
 def test_an_env_cropped_variant_records_and_evaluates_with_the_env_cropping_above_the_table_before_sampling():
@@ -61,6 +63,19 @@ def test_an_env_cropped_variant_records_and_evaluates_with_the_env_cropping_abov
     dp3 = experts_of(parity.train_flags(PROTOCOL, parity.VARIANTS["pointcloud_dp3"], 0, 3))[0]
     assert dp3["workspace_box"][0][2] > 0 and dp3["point_channels"] == "xyz" and dp3["num_points"] == 512
     assert "workspace_box" in experts_of(parity.train_flags(PROTOCOL, parity.VARIANTS["pointcloud_dp3_table"], 0, 3))[0]
+
+
+def test_the_wrist_camera_variants_record_evaluate_and_read_every_camera():
+    cameras = ["top", "left_wrist", "right_wrist"]
+    for name in ("pointcloud_env_crop_512_wrists", "diffusion_wrists"):
+        protocol = parity.with_sensors(PROTOCOL, parity.VARIANTS[name].sensors)
+        demos = [str(a) for a in cells.sensor_args(protocol, "--", ["rgb", "pointcloud"])]
+        assert demos[demos.index("--cameras") + 1:demos.index("--image-size")] == cameras
+        assert "--env.cameras=[top,left_wrist,right_wrist]" in cells.sensor_args(protocol, "--env.", ["rgb"])
+    protocol = parity.with_sensors(PROTOCOL, parity.VARIANTS["diffusion_wrists"].sensors)
+    flags = parity.train_flags(protocol, parity.VARIANTS["diffusion_wrists"], 0, 3)
+    features = json.loads(next(f for f in flags if f.startswith("--policy.input_features=")).split("=", 1)[1])
+    assert sorted(features) == ["observation.images." + c for c in sorted(cameras)] + ["observation.state"]
 
 
 def test_a_cell_is_evaluated_nominally_then_under_each_missing_perturbation_and_keeps_what_it_has(tmp_path,

@@ -30,7 +30,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from gym_bimanual.constants import WORKSPACE_BOX
+from gym_bimanual.constants import CAMERAS, WORKSPACE_BOX
 
 from .. import provenance
 from . import cells, records
@@ -55,7 +55,8 @@ class Variant:
     eval_flags: tuple[str, ...] = ()
     sensors: dict = field(default_factory=dict)
     """The protocol's `sensors` fields this variant's demos and evaluation change (`SENSOR_FIELDS`): another
-    `num_points`, `image_size`, or an env `workspace_box` (the env crops its cloud before farthest-point sampling)."""
+    `num_points`, `image_size`, `cameras` (the views rendered, and fused into the point cloud), or an env
+    `workspace_box` (the env crops its cloud before farthest-point sampling)."""
 
 
 LEROBOT_DIFFUSION_OPTIMIZER = (
@@ -109,6 +110,8 @@ def _dp3(label: str, **fields) -> Variant:
 
 VARIANTS: dict[str, Variant] = {
     "diffusion": Variant("LeRobot diffusion, RGB (the reference)", "diffusion"),
+    "diffusion_wrists": Variant("LeRobot diffusion, RGB from the top and both wrist cameras", "diffusion",
+                                sensors={"cameras": list(CAMERAS)}),
     "hemidiff_rgb": _hemidiff("HemiDiff, one RGB expert trained alone"),
     "hemidiff_rgb_no_ema": _hemidiff("HemiDiff RGB expert, no EMA", "--policy.use_ema=false"),
     "pointcloud_all_128": _pointcloud("point cloud: xyz + rgb, the env's 128 points (the protocol's expert)"),
@@ -124,6 +127,9 @@ VARIANTS: dict[str, Variant] = {
     "pointcloud_env_crop_128": _env_cropped("point cloud: xyz, the env's 128 points sampled above the table", 128),
     "pointcloud_env_crop_512_96x128": _env_cropped(
         "point cloud: xyz, the env's 512 points sampled above the table, from 96x128 depth", 512, image_size=[96, 128]),
+    "pointcloud_env_crop_512_wrists": _env_cropped(
+        "point cloud: xyz, the env's 512 points sampled above the table, fused from the top and both wrist cameras",
+        512, cameras=list(CAMERAS)),
     "hemidiff_rgb_lerobot_optim": _hemidiff("HemiDiff RGB expert, no EMA, LeRobot diffusion's Adam and LR schedule",
                                             "--policy.use_ema=false", *LEROBOT_DIFFUSION_OPTIMIZER,
                                             *LEROBOT_NORMALIZATION),
@@ -171,6 +177,7 @@ SENSOR_FIELDS = {
     "workspace_box": lambda box: "above_table" if box == ABOVE_TABLE else "box_" + "_".join(map("{:g}".format,
                                                                                                 sum(box, []))),
     "image_size": lambda size: "x".join(map(str, size)),
+    "cameras": "+".join,
 }
 """The protocol's sensor fields a variant may change, each with its part of the variant's dataset name."""
 
