@@ -14,8 +14,12 @@ in new ones.
    protocol's RGB encoder (`RgbEncoder`: ResNet-18, spatial softmax, the 44x60 random crop) on the 48x64 image as
    the reference. Every encoder gets the same optimiser, learning rate and steps, over `--train-seeds` seeds.
 
+3. **Make-up through a demo** (`--sections phases`). Scripted LiftTray demos (`--demos`, seeds from 0), each frame's
+   cloud counted per phase of the expert (approach, descend, grasp, lift): how many points the tray and its posts
+   keep once the grippers are over them, from the top camera alone and fused with both wrist cameras.
+
 This isolates perception from control: a setting whose handles cannot be located from 30 scenes cannot give a
-policy that grasps them. Results: `benchmarks/results/pointcloud_diagnosis/` (section `localisation`).
+policy that grasps them. Results: `benchmarks/results/pointcloud_diagnosis/` (sections `localisation`, `phases`).
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import os
 
 import numpy as np
 import torch
+from gym_bimanual.constants import CAMERAS
 
 from benchmarks import schema
 from benchmarks.reproduce.parity import ABOVE_TABLE
@@ -50,6 +55,13 @@ DEMO_SEEDS = range(30)
 """The reset seeds of the `cpu` protocol's 30 LiftTray demos."""
 NEW_SEED = 5000
 """First reset seed of the scenes the encoders are tested on (no demo or evaluation uses them)."""
+PHASE_COLUMNS = [
+    schema.column("setting"),
+    schema.column("phase", "demo phase"),
+    schema.column("frames"),
+    schema.column("tray", "on the tray", "{tray:.0f}"),
+    schema.column("posts", "on the handle posts", "{posts:.1f}"),
+]
 SETTINGS = {
     "protocol (48x64, 128 points, table kept)": ((48, 64), 128, None),
     "48x64, 128 points sampled above the table": ((48, 64), 128, ABOVE_TABLE),
@@ -57,16 +69,22 @@ SETTINGS = {
     "96x128, 512 points sampled above the table": ((96, 128), 512, ABOVE_TABLE),
 }
 """Setting -> (camera image size, points per cloud, the env's crop box: None = its default, which keeps the table)."""
+PHASE_SETTINGS = {
+    "top, 48x64": ((48, 64), ("top",)),
+    "top, 96x128": ((96, 128), ("top",)),
+    "top + both wrists, 48x64": ((48, 64), CAMERAS),
+}
+"""Setting -> (camera image size, cameras fused), each with 512 points sampled above the table."""
 TABLE_TOP_BAND = 0.004
 """Points below this height (m) are on the table top (its surface is z = 0)."""
 
 
-def make_env(image_size, num_points, box, modalities):
+def make_env(image_size, num_points, box, modalities, cameras=("top",)):
     import gym_bimanual  # noqa: F401
     import gymnasium as gym
 
     extra = {} if box is None else {"workspace_box": (tuple(box[0]), tuple(box[1]))}
-    return gym.make("gym_bimanual/LiftTray-v0", modalities=modalities, cameras=("top",), image_size=image_size,
+    return gym.make("gym_bimanual/LiftTray-v0", modalities=modalities, cameras=tuple(cameras), image_size=image_size,
                     num_points=num_points, **extra)
 
 
@@ -132,14 +150,61 @@ def image_inputs(images: np.ndarray) -> torch.Tensor:
     return ((torch.tensor(images).permute(0, 3, 1, 2).float() / 255 - 0.5) / 0.25)[:, None]
 
 
+def phase_make_up(demos: int) -> list[dict]:
+    """Per `PHASE_SETTINGS` entry and phase of the scripted expert: frames, and the mean points on the tray and on
+    its posts, over `demos` scripted demos (seeds 0..demos-1)."""
+    from gym_bimanual.scripted import make_expert
+
+    rows = []
+    for label, (size, cameras) in PHASE_SETTINGS.items():
+        env = make_env(size, 512, ABOVE_TABLE, ("pointcloud",), cameras)
+        counts: dict[str, list[dict]] = {}
+        for seed in range(demos):
+            expert = make_expert(env, np.random.default_rng(seed))
+            expert.reset()
+            obs, _ = env.reset(seed=seed)
+            done = False
+            while not done:
+                action = expert(obs)  # the phase this frame is acted on in
+                pose = env.unwrapped.privileged_state()["tray_pose"]
+                counts.setdefault(expert.phase, []).append(make_up(obs["pointcloud"][None, :, :3], pose[None]))
+                obs, _, terminated, truncated, _ = env.step(action)
+                done = terminated or truncated
+        env.close()
+        for phase, frames in counts.items():
+            rows.append({"setting": label, "phase": phase, "frames": len(frames),
+                         **{k: float(np.mean([f[k] for f in frames])) for k in ("tray", "posts")}})
+            print(json.dumps(rows[-1]), flush=True)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sections", nargs="+", choices=["localisation", "phases"],
+                        default=["localisation", "phases"])
     parser.add_argument("--scenes", type=int, default=200, help="new reset scenes to test on")
     parser.add_argument("--train-seeds", type=int, default=2, help="encoder initialisations per row")
     parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--lr", type=float, default=3e-4)
+    parser.add_argument("--demos", type=int, default=5, help="scripted demos counted per phase (`phases`)")
     args, run = schema.start(parser, SUITE, argv)
     os.environ.setdefault("MUJOCO_GL", "egl")
+    if "phases" in args.sections:
+        rows = phase_make_up(args.demos)
+        section = schema.section(
+            "phases", "The cloud's make-up through a scripted demo", PHASE_COLUMNS, rows,
+            provenance=run.finish(),
+            settings={"task": "LiftTray-v0 easy", "points": 512, "crop": "above the table, before sampling",
+                      "demos": f"scripted, seeds 0-{args.demos - 1}"},
+            description="Mean points per cloud on the tray and on its handle posts (the posts' boxes with 5 mm of "
+                        "margin: the post and the fingers closing on it) in each phase of the scripted expert.")
+        schema.merge(args.results, SUITE, TITLE, section, description=DESCRIPTION)
+    if "localisation" in args.sections:
+        localisation(args, run)
+
+
+def localisation(args: argparse.Namespace, run) -> None:
+    """The `localisation` section (module doc, 1 and 2)."""
     from lerobot_hemidiff.encoders import PointCloudEncoder, RgbEncoder
 
     test_seeds = range(NEW_SEED, NEW_SEED + args.scenes)

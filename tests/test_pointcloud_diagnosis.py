@@ -46,3 +46,10 @@ def test_localisation_error_is_the_test_rmse_in_millimetres_of_a_learnable_map()
     untrained = diagnosis.localisation_error_mm(Identity(), x[:32], torch.tensor(y[:32]), x[32:],
                                                 torch.tensor(y[32:]), steps=0, lr=1e-2)
     assert untrained > 0.5 * spread
+
+
+def test_phase_make_up_counts_every_frame_of_a_demo_once_in_the_phase_it_is_acted_on(monkeypatch):
+    monkeypatch.setattr(diagnosis, "PHASE_SETTINGS", {"top, 48x64": ((48, 64), ("top",))})
+    rows = diagnosis.phase_make_up(1)
+    assert [r["phase"] for r in rows] == ["approach", "descend", "grasp", "lift"]
+    assert all(r["setting"] == "top, 48x64" and r["frames"] > 0 and 0 < r["posts"] <= r["tray"] for r in rows)
