@@ -101,3 +101,21 @@ def test_a_cell_is_evaluated_nominally_then_under_each_missing_perturbation_and_
     assert evaluated == [None, "lighting", "occlusion"] and set(again["perturbed"]) == {"lighting", "occlusion"}
     report = parity.markdown({"protocol": "cpu", "cells": {"pointcloud_dp3": {"0": again}}})
     assert "| lighting | 0/2 (nominal 1/2) | 0 vs 1 of 2: 0 / 1, p=1 |" in report
+
+
+def test_a_variant_on_other_cameras_is_paired_with_lerobot_diffusion_on_the_same_cameras_too():
+    def cell(outcome):
+        return {"successes": sum(outcome), "n": 4, "per_episode": outcome}
+
+    ledger = {"protocol": "cpu", "cells": {
+        "diffusion": {"0": cell([True, True, True, False])},
+        "diffusion_wrists": {"0": cell([True, True, True, True])},
+        "pointcloud_env_crop_512_wrists": {"0": cell([True, False, False, True])},
+    }}
+    report = parity.markdown(ledger)
+    label = parity.VARIANTS["pointcloud_env_crop_512_wrists"].label
+    reference = parity.VARIANTS["diffusion_wrists"].label
+    assert f"| {label} | 1 / 2, p=1 | 2 vs 3 of 4: 1 / 2, p=1 |" in report
+    assert f"| {label} | {reference} | 0 / 2, p=0.5 | 2 vs 4 of 4: 0 / 2, p=0.5 |" in report
+    del ledger["cells"]["diffusion_wrists"]
+    assert "on the variant's own cameras" not in parity.markdown(ledger)

@@ -27,7 +27,7 @@ import json
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from gym_bimanual.constants import CAMERAS, WORKSPACE_BOX
@@ -37,11 +37,14 @@ from . import cells, records
 from .stats import mcnemar_exact
 
 
+def diffusion_crop(protocol: dict) -> list[int] | None:
+    """The image crop (random in training, centre at evaluation) the protocol's config gives LeRobot diffusion."""
+    return json.loads(cells.config_path(protocol, "diffusion").read_text())["policy"].get("crop_shape")
+
+
 def rgb_expert(protocol: dict) -> str:
-    """HemiDiff's single RGB expert as a `--policy.experts` value, with the crop (random in training, centre at
-    evaluation) that the protocol's LeRobot diffusion config gives LeRobot diffusion."""
-    crop = json.loads(cells.config_path(protocol, "diffusion").read_text())["policy"].get("crop_shape")
-    return json.dumps([{"name": "rgb", "modality": "rgb", "crop_shape": crop}])
+    """HemiDiff's single RGB expert as a `--policy.experts` value, with LeRobot diffusion's crop (`diffusion_crop`)."""
+    return json.dumps([{"name": "rgb", "modality": "rgb", "crop_shape": diffusion_crop(protocol)}])
 
 
 @dataclass(frozen=True)
@@ -57,6 +60,8 @@ class Variant:
     """The protocol's `sensors` fields this variant's demos and evaluation change (`SENSOR_FIELDS`): another
     `num_points`, `image_size`, `cameras` (the views rendered, and fused into the point cloud), or an env
     `workspace_box` (the env crops its cloud before farthest-point sampling)."""
+    same_sensors_reference: str | None = None
+    """The LeRobot diffusion variant on this variant's cameras, which it is paired with too (besides `REFERENCE`)."""
 
 
 LEROBOT_DIFFUSION_OPTIMIZER = (
@@ -127,9 +132,9 @@ VARIANTS: dict[str, Variant] = {
     "pointcloud_env_crop_128": _env_cropped("point cloud: xyz, the env's 128 points sampled above the table", 128),
     "pointcloud_env_crop_512_96x128": _env_cropped(
         "point cloud: xyz, the env's 512 points sampled above the table, from 96x128 depth", 512, image_size=[96, 128]),
-    "pointcloud_env_crop_512_wrists": _env_cropped(
+    "pointcloud_env_crop_512_wrists": replace(_env_cropped(
         "point cloud: xyz, the env's 512 points sampled above the table, fused from the top and both wrist cameras",
-        512, cameras=list(CAMERAS)),
+        512, cameras=list(CAMERAS)), same_sensors_reference="diffusion_wrists"),
     "hemidiff_rgb_lerobot_optim": _hemidiff("HemiDiff RGB expert, no EMA, LeRobot diffusion's Adam and LR schedule",
                                             "--policy.use_ema=false", *LEROBOT_DIFFUSION_OPTIMIZER,
                                             *LEROBOT_NORMALIZATION),
@@ -155,7 +160,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def setting(protocol: dict, results: Path) -> tuple[str, dict]:
     """The protocol's first task and its calibrated setting (difficulty, demos, steps), else the protocol default."""
     task = protocol["tasks"][0]
-    chosen = json.loads((results / "calibration.json").read_text())["chosen"] if (results / "calibration.json").exists() else {}
+    calibration = results / "calibration.json"
+    chosen = json.loads(calibration.read_text())["chosen"] if calibration.exists() else {}
     if task in chosen:
         return task, {k: chosen[task][k] for k in ("difficulty", "demos", "steps")}
     return task, {"difficulty": protocol["difficulty"], "demos": protocol["demos"], "steps": protocol["steps"]}
@@ -252,7 +258,7 @@ def perturbed_lines(cells_: dict, seeds: list[int]) -> list[str]:
             t = mcnemar_exact(perturbed, nominal)
             pooled = (f"{sum(perturbed)} vs {sum(nominal)} of {len(nominal)}: {t['a_only']} / {t['b_only']}, "
                       f"p={t['p_value']:.2g}")
-            rows.append(f"| {VARIANTS.get(name, Variant(name, '')).label} | {perturbation} | " + " | ".join(counts)
+            rows.append(f"| {label_of(name)} | {perturbation} | " + " | ".join(counts)
                         + f" | {pooled} |")
     if not rows:
         return []
@@ -261,6 +267,30 @@ def perturbed_lines(cells_: dict, seeds: list[int]) -> list[str]:
             "perturbations.", "",
             "| variant | perturbation | " + " | ".join(f"seed {s}" for s in seeds) + " | pooled |",
             "|---|---|" + "---|" * (len(seeds) + 1), *rows]
+
+
+def label_of(name: str) -> str:
+    """A variant's row label (its name when the ledger holds a variant no longer defined)."""
+    return VARIANTS[name].label if name in VARIANTS else name
+
+
+def paired(cells: dict, reference: dict, seeds: list[int]) -> list[str]:
+    """A variant's cells paired with a reference's on each training seed, then pooled over the seeds both have
+    (exact McNemar: episodes only the variant solves / only the reference solves, p); '-' where one is missing."""
+    row, a_all, b_all = [], [], []
+    for s in seeds:
+        a, b = cells.get(str(s)), reference.get(str(s))
+        if a is None or b is None:
+            row.append("-")
+            continue
+        t = mcnemar_exact(a["per_episode"], b["per_episode"])
+        row.append(f"{t['a_only']} / {t['b_only']}, p={t['p_value']:.2g}")
+        a_all += a["per_episode"]
+        b_all += b["per_episode"]
+    if not a_all:
+        return [*row, "-"]
+    t = mcnemar_exact(a_all, b_all)
+    return [*row, f"{sum(a_all)} vs {sum(b_all)} of {len(a_all)}: {t['a_only']} / {t['b_only']}, p={t['p_value']:.2g}"]
 
 
 def markdown(ledger: dict) -> str:
@@ -272,7 +302,9 @@ def markdown(ledger: dict) -> str:
         "# Expert parity: HemiDiff's single experts against LeRobot diffusion-RGB",
         "",
         f"Protocol `{ledger['protocol']}`, {ledger.get('task')} {ledger.get('setting')}; every variant on the same "
-        f"demos, steps and batch, the RGB ones with the same random crop ({ledger.get('crop_shape', 'that of the protocol LeRobot diffusion config')}); evaluated on the protocol's fixed seeds. Generated from "
+        f"demos, steps and batch, the RGB ones with the same random crop "
+        f"({ledger.get('crop_shape', 'that of the protocol LeRobot diffusion config')}); evaluated on the protocol's "
+        "fixed seeds. Generated from "
         "parity.json (`python -m benchmarks.reproduce.parity --report-only`).",
         "",
         "| variant | " + " | ".join(f"seed {s}" for s in seeds) + " | mean | min-max |",
@@ -284,29 +316,24 @@ def markdown(ledger: dict) -> str:
         n = next(iter(per_seed.values()))["n"]
         mean = f"{sum(done) / len(done) / n:.0%}" if done else "-"
         spread = f"{min(done)}-{max(done)}/{n}" if done else "-"
-        label = VARIANTS[name].label if name in VARIANTS else name
-        lines.append(f"| {label} | " + " | ".join("-" if c is None else f"{c}/{n}" for c in counts)
+        lines.append(f"| {label_of(name)} | " + " | ".join("-" if c is None else f"{c}/{n}" for c in counts)
                      + f" | {mean} | {spread} |")
     lines += ["", f"Paired with `{REFERENCE}` on the same training seed (exact McNemar: episodes only the variant "
               "solves / only the reference solves, p); pooled = every seed's episodes together.", "",
-              "| variant | " + " | ".join(f"seed {s}" for s in seeds) + " | pooled |", "|---|" + "---|" * (len(seeds) + 1)]
-    ref = cells_.get(REFERENCE, {})
+              "| variant | " + " | ".join(f"seed {s}" for s in seeds) + " | pooled |",
+              "|---|" + "---|" * (len(seeds) + 1)]
     for name, per_seed in cells_.items():
-        if name == REFERENCE:
-            continue
-        row, a_all, b_all = [], [], []
-        for s in seeds:
-            a, b = per_seed.get(str(s)), ref.get(str(s))
-            if a is None or b is None:
-                row.append("-")
-                continue
-            t = mcnemar_exact(a["per_episode"], b["per_episode"])
-            row.append(f"{t['a_only']} / {t['b_only']}, p={t['p_value']:.2g}")
-            a_all += a["per_episode"]
-            b_all += b["per_episode"]
-        pooled = mcnemar_exact(a_all, b_all) if a_all else None
-        pooled_text = f"{sum(a_all)} vs {sum(b_all)} of {len(a_all)}: {pooled['a_only']} / {pooled['b_only']}, p={pooled['p_value']:.2g}" if pooled else "-"
-        lines.append(f"| {VARIANTS.get(name, Variant(name, '')).label} | " + " | ".join(row) + f" | {pooled_text} |")
+        if name != REFERENCE:
+            row = paired(per_seed, cells_.get(REFERENCE, {}), seeds)
+            lines.append(f"| {label_of(name)} | " + " | ".join(row) + " |")
+    own = [(name, VARIANTS[name].same_sensors_reference) for name in cells_
+           if name in VARIANTS and VARIANTS[name].same_sensors_reference in cells_]
+    if own:
+        lines += ["", "Paired with LeRobot diffusion-RGB on the variant's own cameras, in the same way:", "",
+                  "| variant | reference | " + " | ".join(f"seed {s}" for s in seeds) + " | pooled |",
+                  "|---|---|" + "---|" * (len(seeds) + 1)]
+        lines += [f"| {label_of(name)} | {label_of(ref)} | " + " | ".join(paired(cells_[name], cells_[ref], seeds))
+                  + " |" for name, ref in own]
     lines += perturbed_lines(cells_, seeds)
     lines += ["", "Between training seeds of one variant, on the same evaluation seeds:", ""]
     for name, per_seed in cells_.items():
@@ -328,7 +355,8 @@ def main(argv: list[str] | None = None) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     if args.jobs > 1:
         os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // args.jobs)))
-    path = cells.ROOT / "benchmarks" / "protocols" / f"{args.protocol}.json" if "/" not in args.protocol else Path(args.protocol)
+    path = (cells.ROOT / "benchmarks" / "protocols" / f"{args.protocol}.json" if "/" not in args.protocol
+            else Path(args.protocol))
     protocol, name = json.loads(path.read_text()), path.stem
     out = args.results or cells.ROOT / "benchmarks" / "results" / "reproduce" / name
     work = (args.workdir or Path("runs/reproduce") / name).resolve()
@@ -338,8 +366,7 @@ def main(argv: list[str] | None = None) -> None:
         (out / "parity.md").write_text(markdown(ledger))
         return
     task, s = setting(protocol, out)
-    ledger.update(task=task, setting=s,
-                  crop_shape=json.loads(cells.config_path(protocol, "diffusion").read_text())["policy"].get("crop_shape"))
+    ledger.update(task=task, setting=s, crop_shape=diffusion_crop(protocol))
     lock = threading.Lock()
 
     def save(message: str) -> None:
