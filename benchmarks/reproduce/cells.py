@@ -82,9 +82,10 @@ def demos(
     name: str | None = None,
 ) -> Path:
     """A dataset of at least `episodes` scripted demos of `task` from seed `seed` on (default: all the protocol's
-    sensor modalities and the environment-state copy of the robot state, shared by every method)."""
-    name = name or f"{task}_{difficulty}"
-    root = work / "data" / name
+    sensor modalities and the environment-state copy of the robot state, shared by every method), in
+    `demos_dir(work, task, difficulty, name)`."""
+    root = demos_dir(work, task, difficulty, name)
+    name = root.name
     info = root / "meta" / "info.json"
     if not info.exists() or json.loads(info.read_text())["total_episodes"] < episodes:
         run(
@@ -108,6 +109,11 @@ def demos(
             work / "logs" / f"demos_{name}.log",
         )
     return root
+
+
+def demos_dir(work: Path, task: str, difficulty: str, name: str | None = None) -> Path:
+    """Where `demos` keeps a dataset: `name`, by default the one every method shares (`<task>_<difficulty>`)."""
+    return work / "data" / (name or f"{task}_{difficulty}")
 
 
 def config_path(protocol: dict, policy_type: str) -> Path:

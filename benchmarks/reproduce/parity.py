@@ -203,6 +203,11 @@ def dataset_name(task: str, s: dict, sensors: dict) -> str | None:
     return "_".join([f"{task}_{s['difficulty']}", *parts]) if parts else None
 
 
+def cell_dir(work: Path, name: str, seed: int, task: str, s: dict) -> Path:
+    """Where variant `name` is trained with training seed `seed` on `task`'s setting `s`."""
+    return work / "parity" / f"{name}__seed{seed}__{task}__{s['difficulty']}_{s['demos']}demos_{s['steps']}steps"
+
+
 def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dict, perturbations=(),
              done: dict | None = None) -> dict:
     """Train (resuming) and evaluate one (variant, seed), nominally and under each of `perturbations` (names of the
@@ -212,7 +217,7 @@ def run_cell(work: Path, protocol: dict, name: str, seed: int, task: str, s: dic
     span = records.Span()
     protocol = with_sensors(protocol, variant.sensors)
     data = cells.demos(work, protocol, task, s["difficulty"], s["demos"], name=dataset_name(task, s, variant.sensors))
-    out = work / "parity" / f"{name}__seed{seed}__{task}__{s['difficulty']}_{s['demos']}demos_{s['steps']}steps"
+    out = cell_dir(work, name, seed, task, s)
     checkpoint, seconds = cells.lerobot_train(
         work, protocol, out, s["steps"], train_flags(protocol, variant, seed, s["demos"]), data
     )
