@@ -38,7 +38,7 @@ from benchmarks.provenance import ROOT
 DOCUMENTS = ("README.md", "docs/*.md", "benchmarks/README.md")
 SUITES = {suite: suite for suite in ("scripted_success", "aloha_scripted", "env_speed", "data_loading",
                                      "training_speed", "latency", "few_step_sampling", "coordination", "dino_features",
-                                     "pointcloud_diagnosis")} | {
+                                     "pointcloud_diagnosis", "expert_cost")} | {
     "quickstart": "quickstart_record", "reproduce/cpu": "reproduce"}
 """The suites on the shared schema, in index order: results folder (benchmarks/results/<suite>/) -> the module that
 writes it (benchmarks/<module>.py or the package benchmarks/<module>/)."""
